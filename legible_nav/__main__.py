@@ -1,0 +1,7 @@
+"""``python -m legible_nav ...``."""
+
+import sys
+
+from legible_nav.cli import main
+
+sys.exit(main())

@@ -1,0 +1,136 @@
+"""Command line: ``python -m legible_nav <command>``.
+
+Commands whose modules are heavy (JAX, CVXPY) import them only when run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from typing import Any
+
+from legible_nav import __version__
+
+# command -> module providing add_arguments(parser) and run(args) -> int
+EXTERNAL_COMMANDS = {
+    'bench': ('legible_nav.benchmark', 'planning-time benchmark (ours vs reference)'),
+    'experiment': ('legible_nav.experiments', "the paper's batch experiments"),
+    'bag-metrics': ('legible_nav.bag_analysis', 'metrics and a plot from a recorded bag'),
+    'hj-build': ('legible_nav.baselines.hj', 'build and cache the HJ value table'),
+}
+
+
+def json_ready(value: Any) -> Any:
+    """Replace inf/NaN (not JSON) by None, recursively."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    return value
+
+
+def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `episode`."""
+    from legible_nav.humans import HUMAN_MODELS
+    from legible_nav.policies import ROBOT_METHODS
+    parser.add_argument('--method', default='ours', choices=ROBOT_METHODS)
+    parser.add_argument('--human', default='ibr', choices=HUMAN_MODELS,
+                        help='model of every simulated human')
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument('--scenario', default='head-on:0',
+                       help="'head-on:K' (K in 0..198) or a scenario file")
+    group.add_argument('--scenario-file', help='a scenario YAML file')
+    parser.add_argument('--seed', type=int, default=0, help='human noise seed')
+    parser.add_argument('--noise', type=float, default=0.05, help='human control noise')
+    parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                        help="planner override, e.g. --set ego.markup=1.1 (ours/oc/vibr)")
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--plot', help='write a PNG of the trajectories here')
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """KEY=VALUE strings to a dict with YAML-typed values."""
+    import yaml
+    out = {}
+    for item in items:
+        key, sep, value = item.partition('=')
+        if not sep:
+            raise ValueError(f'--set takes KEY=VALUE, got {item!r}')
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def run_episode_command(args: argparse.Namespace) -> int:
+    """Simulate one episode in process and print its metrics."""
+    from legible_nav.metrics import episode_metrics
+    from legible_nav.policies import make_robot_policy
+    from legible_nav.scenarios import load_scenario_file, parse_scenario
+    from legible_nav.simulation import run_episode
+
+    scenario = (load_scenario_file(args.scenario_file) if args.scenario_file
+                else parse_scenario(args.scenario))
+    policy = make_robot_policy(args.method, parse_overrides(args.set) or None)
+    result = run_episode(scenario, policy, args.human, seed=args.seed, method=args.method,
+                         noise=args.noise)
+    metrics = json_ready(episode_metrics(result))
+    if args.plot:
+        from legible_nav.plotting import plot_episode
+        metrics['plot'] = str(plot_episode(result, args.plot))
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        r, h = metrics['robot'], metrics['human']
+        print(f"{metrics['scenario']}: {args.method} vs {args.human} human, seed {args.seed}")
+        print(f"  MinDist {metrics['min_dist']:.3f} m")
+        for name, m in (('robot', r), ('human', h)):
+            print(f"  {name:5s}  PI {m['pi']:.2f} rad  D2G {m['d2g']:.2f} m  "
+                  f"ACC {m['acc']:.1f}  path {m['path_length']:.2f} m  "
+                  f"inconvenience {m['inconvenience']:.3f}")
+        pm = metrics['planning_ms']
+        print(f"  planning ms: median {pm['median']:.1f}  p95 {pm['p95']:.1f}  "
+              f"max {pm['max']:.1f}")
+        if args.plot:
+            print(f"  plot: {metrics['plot']}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser."""
+    parser = argparse.ArgumentParser(prog='python -m legible_nav',
+                                     description='legible & proactive IBR planning tools')
+    parser.add_argument('--version', action='version', version=__version__)
+    sub = parser.add_subparsers(dest='command', required=True)
+    ep = sub.add_parser('episode', help='one in-process closed-loop episode')
+    add_episode_arguments(ep)
+    ep.set_defaults(handler=run_episode_command)
+    for name, (module_name, help_text) in EXTERNAL_COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as err:
+            missing = sub.add_parser(name, help=f'{help_text} (unavailable: {err})')
+            missing.set_defaults(handler=lambda _a, e=err, n=name: _unavailable(n, e))
+            continue
+        cmd = sub.add_parser(name, help=help_text)
+        module.add_arguments(cmd)
+        cmd.set_defaults(handler=module.run)
+    return parser
+
+
+def _unavailable(name: str, err: Exception) -> int:
+    print(f'error: command {name} is unavailable: {err}', file=sys.stderr)
+    return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except ValueError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2

@@ -1,0 +1,141 @@
+"""The planner facade: measured states in, the first command and the plans out.
+
+``Planner`` serves the robot (method presets ``ours``, ``oc``, ``vibr``) and, seen from the
+other side, every simulated human that plans (human presets). It validates its input, runs
+IBR, and when a solve fails falls back to the previous plan shifted by one step, or else
+brakes within the limits.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from legible_nav import dynamics
+from legible_nav.ibr import IBRSolver, constant_velocity_positions
+from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult
+from legible_nav.params import PlannerParams, method_preset
+from legible_nav.qp import wall_rows
+from legible_nav.trajopt import goal_heading_near
+
+# A human without a known goal is assumed to keep walking where it heads: its goal is put
+# this far ahead along its heading (well beyond the 2.5 s horizon at walking speed).
+INFERRED_GOAL_DISTANCE = 10.0
+
+
+class InvalidObservation(ValueError):
+    """An observation the planner refuses (NaN, inf, wrong shape)."""
+
+
+def validate_observation(obs: Observation) -> None:
+    """Raise InvalidObservation naming the first non-finite input."""
+    for name, value in (('robot_state', obs.robot_state), ('robot_goal', obs.robot_goal),
+                        ('human_states', obs.human_states),
+                        ('peripheral_states', obs.peripheral_states)):
+        if not np.all(np.isfinite(value)):
+            raise InvalidObservation(f'{name} is not finite: {np.asarray(value).tolist()}')
+    if obs.human_goals is not None:
+        if len(obs.human_goals) != len(obs.human_states):
+            raise InvalidObservation(f'{len(obs.human_goals)} human goals for '
+                                     f'{len(obs.human_states)} humans')
+        if not np.all(np.isfinite(obs.human_goals)):
+            raise InvalidObservation(f'human_goals is not finite: {obs.human_goals.tolist()}')
+
+
+def inferred_goal(state: np.ndarray) -> np.ndarray:
+    """The goal assumed for an agent whose goal is unknown: straight ahead, same heading."""
+    th = float(state[2])
+    return np.array([state[0] + INFERRED_GOAL_DISTANCE * math.cos(th),
+                     state[1] + INFERRED_GOAL_DISTANCE * math.sin(th), th])
+
+
+def braking_control(state: np.ndarray, params: PlannerParams) -> np.ndarray:
+    """Straight ahead, decelerating to rest as fast as the limits allow."""
+    v = float(state[3])
+    a_max = params.limits.accel_max
+    return np.array([0.0, float(np.clip(-v / params.dt, -a_max, a_max))])
+
+
+class Planner:
+    """Legible and proactive IBR planner (or OC / vIBR by preset) for one agent."""
+
+    def __init__(self, params: PlannerParams | None = None, name: str = 'robot') -> None:
+        self.params = params if params is not None else method_preset('ours')
+        self.name = name
+        self.ibr = IBRSolver(self.params, name)
+        self._previous: PlanResult | None = None
+        self._shift = 0
+
+    def reset(self) -> None:
+        """Forget warm starts and the previous plan."""
+        self.ibr.reset()
+        self._previous = None
+        self._shift = 0
+
+    def plan(self, obs: Observation) -> PlanResult:
+        """Plan one MPC step. Raises InvalidObservation on non-finite input."""
+        start = time.perf_counter()
+        validate_observation(obs)
+        p = self.params
+        x0 = obs.robot_state.copy()
+        goal = goal_heading_near(obs.robot_goal, x0)
+        humans = obs.human_states
+        if obs.human_goals is not None:
+            human_goals = np.array([goal_heading_near(g, h)
+                                    for g, h in zip(obs.human_goals, humans)]).reshape(-1, 3)
+        else:
+            human_goals = np.array([inferred_goal(h) for h in humans]).reshape(-1, 3)
+        peripheral = constant_velocity_positions(obs.peripheral_states, p.horizon, p.dt)
+        ego_walls = wall_rows(obs.walls, p.ego.collision_radius / 2)
+        other_walls = wall_rows(obs.walls, p.other.collision_radius / 2)
+        deadline = start + p.max_planning_ms / 1e3 if p.max_planning_ms > 0 else None
+        result = self.ibr.solve(x0, goal, humans, human_goals, peripheral, ego_walls,
+                                other_walls, deadline)
+        diag = PlanDiagnostics(
+            qp_stats=result.log.stats, ibr_rounds=result.rounds,
+            inconvenience={self.name: float(result.inconvenience[0]),
+                           **{f'human_{i}': float(v)
+                              for i, v in enumerate(result.inconvenience[1:])}},
+            max_slack=float(result.ego.max_slack))
+        diag.osqp_ms = sum(s.solve_ms for s in diag.qp_stats)
+        if result.deadline_hit:
+            diag.message = f'deadline: returned IBR round {result.rounds} of {p.ibr_rounds}'
+        ego = result.ego
+        lim = p.limits
+        if ego.ok and np.all(np.isfinite(ego.controls)):
+            control = dynamics.clip_control(ego.controls[0], lim.omega_max, lim.accel_max)
+            out = PlanResult(control=control, robot_states=ego.states,
+                             robot_controls=ego.controls,
+                             human_states=[o.states for o in result.others],
+                             diagnostics=diag, dt=p.dt)
+            self._previous, self._shift = out, 0
+        else:
+            out = self._fallback(x0, diag, [o.states for o in result.others])
+        diag.planning_ms = 1e3 * (time.perf_counter() - start)
+        return out
+
+    def _fallback(self, x0: np.ndarray, diag: PlanDiagnostics,
+                  human_states: list[np.ndarray]) -> PlanResult:
+        """The previous plan shifted by one more step, else braking."""
+        p = self.params
+        prev = self._previous
+        self._shift += 1
+        if prev is not None and self._shift < p.horizon:
+            controls = np.vstack([prev.robot_controls[self._shift:],
+                                  np.zeros((self._shift, 2))])
+            diag.mode = 'fallback_shifted'
+        else:
+            controls = np.tile(braking_control(x0, p), (p.horizon, 1))
+            diag.mode = 'fallback_brake'
+        lim = p.limits
+        controls[0] = dynamics.clip_control(controls[0], lim.omega_max, lim.accel_max)
+        failed = [s.status for s in diag.qp_stats if s.status not in ('solved',
+                                                                       'solved inaccurate')]
+        diag.message = (diag.message + '; ' if diag.message else '') + \
+            f'QP failed ({", ".join(sorted(set(failed))) or "non-finite plan"}): {diag.mode}'
+        states = dynamics.rollout(x0, controls, p.dt)
+        return PlanResult(control=controls[0].copy(), robot_states=states,
+                          robot_controls=controls, human_states=human_states,
+                          diagnostics=diag, dt=p.dt)

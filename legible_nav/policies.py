@@ -1,0 +1,27 @@
+"""Robot policies by method name: one interface for the simulator, the benchmark and the node."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from legible_nav.interfaces import RobotPolicy
+from legible_nav.params import METHODS, method_preset, with_overrides
+from legible_nav.planner import Planner
+
+ROBOT_METHODS = METHODS + ('sfm', 'hj')
+
+
+def make_robot_policy(method: str, overrides: dict[str, Any] | None = None) -> RobotPolicy:
+    """'ours', 'oc', 'vibr' (IBR planner presets, with dotted-key overrides), 'sfm', 'hj'."""
+    if method in METHODS:
+        params = method_preset(method)
+        if overrides:
+            params = with_overrides(params, overrides)
+        return Planner(params, name='robot')
+    if method == 'sfm':
+        from legible_nav.baselines.sfm import SocialForcePolicy
+        return SocialForcePolicy(**(overrides or {}))
+    if method == 'hj':
+        from legible_nav.baselines.hj import HJFilterPolicy
+        return HJFilterPolicy(**(overrides or {}))
+    raise ValueError(f'unknown method {method!r}; choose one of {ROBOT_METHODS}')

@@ -1,0 +1,191 @@
+"""Scenarios: the paper's 199-run head-on set and user scenario files (YAML).
+
+A scenario file::
+
+    duration: 5.0                      # seconds
+    robot: {start: [x, y, theta, v], goal: [x, y]}
+    humans:                            # one or more
+      - {start: [x, y, theta, v], goal: [x, y]}
+    walls:                             # optional straight walls: the line through p1, p2;
+      - {p1: [x, y], p2: [x, y], free_side: [x, y]}   # agents stay on free_side's side
+    peripheral:                        # optional agents that keep their velocity
+      - {start: [x, y, theta, v]}
+    goal_tolerance: 0.0                # optional: end when every agent is this close (0: never)
+
+A goal may carry a third entry, the heading wanted at the goal; without it the agent's start
+heading is used, as in the reference (the budget's goal term g = [gx, gy, theta_start, 0]).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from legible_nav.interfaces import Wall
+
+HEAD_ON_RUNS = 199
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """Start state [x, y, theta, v] and goal [x, y, heading] of one agent."""
+
+    start: tuple[float, float, float, float]
+    goal: tuple[float, float, float]
+
+    @staticmethod
+    def make(start, goal=None) -> 'AgentSpec':
+        """Validate and complete: a goal without heading takes the start heading."""
+        s = [float(v) for v in start]
+        if len(s) != 4 or not all(math.isfinite(v) for v in s):
+            raise ValueError(f'start must be four finite numbers [x, y, theta, v], got {start}')
+        if goal is None:
+            g = [s[0], s[1], s[2]]
+        else:
+            g = [float(v) for v in goal]
+            if len(g) == 2:
+                g.append(s[2])
+            if len(g) != 3 or not all(math.isfinite(v) for v in g):
+                raise ValueError(f'goal must be [x, y] or [x, y, heading], got {goal}')
+        return AgentSpec(tuple(s), tuple(g))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One interaction to simulate."""
+
+    name: str
+    robot: AgentSpec
+    humans: tuple[AgentSpec, ...]
+    walls: tuple[Wall, ...] = ()
+    peripheral: tuple[AgentSpec, ...] = ()
+    duration: float = 5.0
+    goal_tolerance: float = 0.0
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f'duration must be > 0 s, got {self.duration}')
+        if not (math.isfinite(self.goal_tolerance) and self.goal_tolerance >= 0):
+            raise ValueError(f'goal_tolerance must be >= 0 m, got {self.goal_tolerance}')
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario in the YAML file's form."""
+        return {
+            'name': self.name, 'duration': self.duration, 'goal_tolerance': self.goal_tolerance,
+            'robot': {'start': list(self.robot.start), 'goal': list(self.robot.goal)},
+            'humans': [{'start': list(h.start), 'goal': list(h.goal)} for h in self.humans],
+            'walls': [{'p1': list(w.p1), 'p2': list(w.p2), 'free_side': list(w.free_side)}
+                      for w in self.walls],
+            'peripheral': [{'start': list(p.start)} for p in self.peripheral],
+        }
+
+
+def head_on_angle(index: int) -> float:
+    """Rotation of the robot's start-goal segment for head-on run ``index`` (0..198).
+
+    The order is that of the reference CSV: index 0..99 is k = 0..99, index 100..198 is
+    k = -99..-1, with theta_k = k pi / 400.
+    """
+    if not 0 <= index < HEAD_ON_RUNS:
+        raise ValueError(f'head-on index must be in [0, {HEAD_ON_RUNS - 1}], got {index}')
+    k = index if index <= 99 else index - HEAD_ON_RUNS
+    return k * math.pi / 400
+
+
+def head_on(index: int) -> Scenario:
+    """The paper's head-on run: human from [10, 0, pi, 0] to [0, 0], robot rotated."""
+    th = head_on_angle(index)
+    robot = AgentSpec.make([5 - 5 * math.cos(th), -5 * math.sin(th), th, 0.0],
+                           [5 + 5 * math.cos(th), 5 * math.sin(th)])
+    human = AgentSpec.make([10.0, 0.0, math.pi, 0.0], [0.0, 0.0])
+    return Scenario(name=f'head-on:{index}', robot=robot, humans=(human,), duration=5.0)
+
+
+def head_on_set() -> list[Scenario]:
+    """All 199 head-on runs."""
+    return [head_on(i) for i in range(HEAD_ON_RUNS)]
+
+
+def _pair(value: Any, what: str) -> tuple[float, float]:
+    v = [float(x) for x in value]
+    if len(v) != 2 or not all(math.isfinite(x) for x in v):
+        raise ValueError(f'{what} must be [x, y], got {value}')
+    return (v[0], v[1])
+
+
+def scenario_from_dict(data: dict[str, Any], name: str = 'scenario') -> Scenario:
+    """Build and validate a Scenario from the YAML form (errors name the bad key)."""
+    if not isinstance(data, dict):
+        raise ValueError('a scenario must be a mapping with keys robot and humans')
+    known = {'name', 'duration', 'robot', 'humans', 'walls', 'peripheral', 'goal_tolerance',
+             'description'}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f'unknown scenario keys: {sorted(unknown)} (known: {sorted(known)})')
+    try:
+        robot = AgentSpec.make(data['robot']['start'], data['robot']['goal'])
+    except (KeyError, TypeError) as err:
+        raise ValueError(f'robot needs start and goal: {err}') from None
+    humans_raw = data.get('humans') or []
+    if not humans_raw:
+        raise ValueError('a scenario needs at least one human under "humans"')
+    humans = []
+    for i, h in enumerate(humans_raw):
+        try:
+            humans.append(AgentSpec.make(h['start'], h['goal']))
+        except (KeyError, TypeError) as err:
+            raise ValueError(f'humans[{i}] needs start and goal: {err}') from None
+    walls = []
+    for i, w in enumerate(data.get('walls') or []):
+        try:
+            wall = Wall(_pair(w['p1'], f'walls[{i}].p1'), _pair(w['p2'], f'walls[{i}].p2'),
+                        _pair(w['free_side'], f'walls[{i}].free_side'))
+        except (KeyError, TypeError) as err:
+            raise ValueError(f'walls[{i}] needs p1, p2 and free_side: {err}') from None
+        wall.halfplane()     # validates geometry
+        walls.append(wall)
+    peripheral = []
+    for i, p in enumerate(data.get('peripheral') or []):
+        try:
+            peripheral.append(AgentSpec.make(p['start'], p.get('goal')))
+        except (KeyError, TypeError) as err:
+            raise ValueError(f'peripheral[{i}] needs start: {err}') from None
+    return Scenario(name=str(data.get('name', name)), robot=robot, humans=tuple(humans),
+                    walls=tuple(walls), peripheral=tuple(peripheral),
+                    duration=float(data.get('duration', 5.0)),
+                    goal_tolerance=float(data.get('goal_tolerance', 0.0)),
+                    extra={'description': data.get('description', '')})
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    """Read a scenario YAML file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f'scenario file not found: {path}') from None
+    except yaml.YAMLError as err:
+        raise ValueError(f'scenario file {path} is not valid YAML: {err}') from None
+    return scenario_from_dict(data, name=path.stem)
+
+
+def parse_scenario(spec: str) -> Scenario:
+    """'head-on:K' (K in 0..198) or a path to a scenario file."""
+    if spec.startswith('head-on:'):
+        try:
+            index = int(spec.split(':', 1)[1])
+        except ValueError:
+            raise ValueError(f'bad scenario {spec!r}: use head-on:K with K in 0..198') from None
+        return head_on(index)
+    return load_scenario_file(spec)
+
+
+def reference_head_on_states(csv_path: str | Path) -> np.ndarray:
+    """Rows [sx, sy, stheta, sv, gx, gy, gtheta, gv] of the reference CSV, in run order."""
+    return np.loadtxt(csv_path, delimiter=',', skiprows=1)[:, 1:]

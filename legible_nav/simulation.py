@@ -1,0 +1,186 @@
+"""Closed-loop episodes: every agent plans from the same measured states each step.
+
+``World`` holds the true states and integrates them with the exact DEU step; the in-process
+``run_episode`` and the ROS ``simulator`` node both drive it, so a lockstep ROS run repeats an
+in-process episode. Each step: the robot's control comes from its policy (or from cmd_vel),
+each simulated human plans from the same states, its control is multiplied by
+(1 + noise xi), xi ~ N(0, I), and clipped to the limits (the reference does not clip: a
+documented deviation), then every agent takes one exact step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from legible_nav import dynamics
+from legible_nav.humans import HumanPolicy, make_human
+from legible_nav.interfaces import Observation, PlanResult, RobotPolicy
+from legible_nav.params import Limits
+from legible_nav.scenarios import Scenario
+
+TELEOP = 'teleop'
+DEFAULT_NOISE = 0.05
+
+
+@dataclass
+class EpisodeResult:
+    """Everything an episode produced, enough to compute every metric and figure."""
+
+    scenario: Scenario
+    method: str
+    human_models: list[str]
+    seed: int
+    dt: float
+    robot_states: np.ndarray            # (T+1, 4)
+    robot_controls: np.ndarray          # (T, 2)
+    human_states: np.ndarray            # (H, T+1, 4)
+    human_controls: np.ndarray          # (H, T, 2)
+    robot_goal: np.ndarray              # (3,)
+    human_goals: np.ndarray             # (H, 3)
+    planning_ms: list[float] = field(default_factory=list)
+    modes: list[str] = field(default_factory=list)
+    robot_plans: list[np.ndarray] = field(default_factory=list)
+    human_predictions: list[list[np.ndarray]] = field(default_factory=list)
+
+
+class World:
+    """True states of the robot, the humans and the peripheral agents."""
+
+    def __init__(self, scenario: Scenario, human_models: list[str] | str, seed: int = 0,
+                 noise: float = DEFAULT_NOISE, limits: Limits | None = None,
+                 dt: float = 0.1) -> None:
+        n_h = len(scenario.humans)
+        models = [human_models] * n_h if isinstance(human_models, str) else list(human_models)
+        if len(models) != n_h:
+            raise ValueError(f'{len(models)} human models for {n_h} humans')
+        self.scenario = scenario
+        self.models = models
+        self.seed = int(seed)
+        self.noise = float(noise)
+        self.limits = limits or Limits()
+        self.dt = dt
+        self.rng = np.random.default_rng(self.seed)
+        self.humans: list[HumanPolicy | None] = [
+            None if m == TELEOP else make_human(m, f'human_{i}') for i, m in enumerate(models)]
+        self.robot_goal = np.array(scenario.robot.goal, float)
+        self.human_goals = np.array([h.goal for h in scenario.humans], float).reshape(-1, 3)
+        self.robot = np.array(scenario.robot.start, float)
+        self.human = np.array([h.start for h in scenario.humans], float).reshape(-1, 4)
+        self.peripheral = np.array([p.start for p in scenario.peripheral],
+                                   float).reshape(-1, 4)
+        self.steps = 0
+        self.max_steps = int(round(scenario.duration / dt))
+        self.robot_log = [self.robot.copy()]
+        self.human_log = [self.human.copy()]
+        self.robot_controls: list[np.ndarray] = []
+        self.human_controls_log: list[np.ndarray] = []
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return self.steps * self.dt
+
+    def robot_observation(self) -> Observation:
+        """What the robot measures: every true state, the humans' goals, the walls."""
+        return Observation(robot_state=self.robot.copy(), robot_goal=self.robot_goal.copy(),
+                           human_states=self.human.copy(), human_goals=self.human_goals.copy(),
+                           peripheral_states=self.peripheral.copy(),
+                           walls=self.scenario.walls)
+
+    def human_observation(self, i: int) -> Observation:
+        """Human i's view: itself as ego, the robot and the other humans as the others."""
+        others = [self.robot] + [self.human[j] for j in range(len(self.human)) if j != i]
+        goals = [self.robot_goal] + [self.human_goals[j] for j in range(len(self.human))
+                                     if j != i]
+        return Observation(robot_state=self.human[i].copy(),
+                           robot_goal=self.human_goals[i].copy(),
+                           human_states=np.array(others), human_goals=np.array(goals),
+                           peripheral_states=self.peripheral.copy(), walls=self.scenario.walls)
+
+    def human_controls(self, external: dict[int, np.ndarray] | None = None) -> np.ndarray:
+        """Every human's control for this step: simulated ones plan (with noise), teleop
+        ones take ``external[i]`` (zero when absent)."""
+        lim = self.limits
+        out = np.zeros((len(self.human), 2))
+        for i, policy in enumerate(self.humans):
+            if policy is None:
+                u = np.asarray((external or {}).get(i, np.zeros(2)), float)
+            else:
+                u = np.asarray(policy.control(self.human_observation(i)), float)
+                if self.noise > 0:
+                    u = u * (1.0 + self.noise * self.rng.standard_normal(2))
+            out[i] = dynamics.clip_control(u, lim.omega_max, lim.accel_max)
+        return out
+
+    def advance(self, robot_control: np.ndarray, human_controls: np.ndarray) -> None:
+        """One exact step of every agent; controls are clipped to the limits."""
+        lim = self.limits
+        ur = dynamics.clip_control(robot_control, lim.omega_max, lim.accel_max)
+        self.robot = np.array(dynamics.step_scalar(self.robot, ur, self.dt))
+        hc = np.asarray(human_controls, float).reshape(-1, 2)
+        self.human = np.array([dynamics.step_scalar(h, u, self.dt)
+                               for h, u in zip(self.human, hc)]).reshape(-1, 4)
+        self.peripheral = np.array([dynamics.step_scalar(p, (0.0, 0.0), self.dt)
+                                    for p in self.peripheral]).reshape(-1, 4)
+        self.steps += 1
+        self.robot_log.append(self.robot.copy())
+        self.human_log.append(self.human.copy())
+        self.robot_controls.append(ur)
+        self.human_controls_log.append(hc.copy())
+
+    def at_goals(self) -> bool:
+        """Every agent within the scenario's goal tolerance (never, when it is 0)."""
+        tol = self.scenario.goal_tolerance
+        if tol <= 0:
+            return False
+        pts = np.vstack([self.robot[None, :2], self.human[:, :2]])
+        goals = np.vstack([self.robot_goal[None, :2], self.human_goals[:, :2]])
+        return bool(np.all(np.hypot(*(pts - goals).T) <= tol))
+
+    @property
+    def done(self) -> bool:
+        """The episode is over: duration reached or everyone at the goal."""
+        return self.steps >= self.max_steps or self.at_goals()
+
+    def result(self, method: str, planning_ms: list[float] | None = None,
+               modes: list[str] | None = None) -> EpisodeResult:
+        """The episode so far."""
+        t = self.steps
+        return EpisodeResult(
+            scenario=self.scenario, method=method, human_models=list(self.models),
+            seed=self.seed, dt=self.dt, robot_states=np.array(self.robot_log),
+            robot_controls=np.array(self.robot_controls).reshape(t, 2),
+            human_states=np.stack(self.human_log, axis=1).reshape(len(self.human), t + 1, 4),
+            human_controls=(np.stack(self.human_controls_log, axis=1) if t
+                            else np.zeros((len(self.human), 0, 2))),
+            robot_goal=self.robot_goal.copy(), human_goals=self.human_goals.copy(),
+            planning_ms=list(planning_ms or []), modes=list(modes or []))
+
+
+def run_episode(scenario: Scenario, robot_policy: RobotPolicy, human_models: list[str] | str,
+                seed: int = 0, method: str = '', noise: float = DEFAULT_NOISE,
+                record_plans: bool = False, dt: float = 0.1) -> EpisodeResult:
+    """Simulate one episode in process and return everything it produced."""
+    world = World(scenario, human_models, seed=seed, noise=noise, dt=dt)
+    robot_policy.reset()
+    times: list[float] = []
+    modes: list[str] = []
+    plans: list[np.ndarray] = []
+    predictions: list[list[np.ndarray]] = []
+    while not world.done:
+        obs = world.robot_observation()
+        start = time.perf_counter()
+        plan: PlanResult = robot_policy.plan(obs)
+        times.append(1e3 * (time.perf_counter() - start))
+        modes.append(plan.diagnostics.mode)
+        if record_plans:
+            plans.append(plan.robot_states.copy())
+            predictions.append([h.copy() for h in plan.human_states])
+        world.advance(plan.control, world.human_controls())
+    result = world.result(method, times, modes)
+    result.robot_plans = plans
+    result.human_predictions = predictions
+    return result

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Set up the venv from scratch if needed and run every test. Extra arguments go to pytest.
+# As root the suite runs in a private network namespace (only loopback), so the DDS traffic
+# of the ROS tests never leaves the machine; each test also has its own ROS_DOMAIN_ID.
+set -euo pipefail
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$("$repo/scripts/setup_venv.sh" ros,test | tail -n 1)"
+cd "$repo"
+export MPLBACKEND=Agg ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_LOG_DIR="${ROS_LOG_DIR:-$(mktemp -d)}"
+run=("$venv/bin/python" -m pytest -q -p no:cacheprovider "$@")
+if [ "$(id -u)" = 0 ] && unshare -n true 2>/dev/null; then
+  exec unshare -n bash -c 'ip link set lo up && exec "$@"' _ "${run[@]}"
+fi
+exec "${run[@]}"
