@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module_name, help_text) in EXTERNAL_COMMANDS.items():
         try:
             module = importlib.import_module(module_name)
+            if not hasattr(module, 'add_arguments'):
+                raise ImportError(f'{module_name} has no command line')
         except ImportError as err:
             missing = sub.add_parser(name, help=f'{help_text} (unavailable: {err})')
             missing.set_defaults(handler=lambda _a, e=err, n=name: _unavailable(n, e))

@@ -91,14 +91,13 @@ class AgentCost:
 
 @dataclass(frozen=True)
 class SolverSettings:
-    """OSQP settings and the accuracy the budget is kept to."""
+    """OSQP settings and how many SQP corrections the budget may take."""
 
     eps_abs: float = 1e-5
     eps_rel: float = 1e-5
     max_iter: int = 4000
     check_termination: int = 5
     polishing: bool = False
-    budget_tolerance: float = 0.01       # returned plan within (1 + tol) of the budget
     budget_iterations: int = 6           # most SQP corrections of the budget per solve
 
     def __post_init__(self) -> None:
@@ -106,7 +105,6 @@ class SolverSettings:
         _check('eps_rel', self.eps_rel, 0.0, 1.0)
         _check('max_iter', self.max_iter, 10, 10**6)
         _check('check_termination', self.check_termination, 1, 1000)
-        _check('budget_tolerance', self.budget_tolerance, 0.0, 1.0, low_open=True)
         _check('budget_iterations', self.budget_iterations, 1, 100)
 
 

@@ -1,0 +1,174 @@
+"""The planner facade: plans within the limits, exact linearised dynamics, kept budget,
+and robustness to awkward input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from legible_nav import dynamics
+from legible_nav.interfaces import Observation, Wall
+from legible_nav.params import (AgentCost, Limits, SolverSettings, human_preset, method_preset,
+                                with_overrides)
+from legible_nav.planner import InvalidObservation, Planner
+from legible_nav.qp import convenience
+from legible_nav.trajopt import AgentOptimizer, straight_line_guess
+
+LIM = Limits()
+N, DT = 25, 0.1
+
+
+def head_on_obs(robot_v=0.8, human_v=0.8, gap=4.0):
+    return Observation(robot_state=[0.0, 0.0, 0.0, robot_v], robot_goal=[10.0, 0.0],
+                       human_states=[[gap, 0.1, math.pi, human_v]], human_goals=[[-6.0, 0.0]])
+
+
+def assert_within_limits(controls, states, tol=1e-4):
+    assert np.all(np.abs(controls[:, 0]) <= LIM.omega_max + 1e-9)
+    assert np.all(np.abs(controls[:, 1]) <= LIM.accel_max + 1e-9)
+    assert np.all(states[1:, 3] >= LIM.v_min - tol)
+    assert np.all(states[1:, 3] <= LIM.v_max + tol)
+
+
+@pytest.mark.parametrize('method', ['ours', 'oc', 'vibr'])
+def test_plans_respect_control_and_speed_bounds(method):
+    planner = Planner(method_preset(method))
+    result = planner.plan(head_on_obs())
+    assert result.diagnostics.mode == 'planning'
+    assert_within_limits(result.robot_controls, result.robot_states)
+    for human in result.human_states:
+        assert np.all(np.isfinite(human))
+    v, omega = result.unicycle_command()
+    assert v == pytest.approx(0.8 + result.control[1] * DT)
+    assert omega == result.control[0]
+
+
+def test_follower_plan_meets_linearised_dynamics_and_budget():
+    opt = AgentOptimizer('robot', AgentCost(), LIM, N, DT, SolverSettings(), 1e4)
+    x0 = np.array([0.0, 0.0, 0.0, 1.0])
+    goal = np.array([10.0, 0.0, 0.0])
+    ideal = opt.solve_ideal(x0, goal, np.zeros((0, 3)), straight_line_guess(x0, goal, N, DT))
+    other = dynamics.rollout(np.array([4.0, 0.05, math.pi, 1.0]), np.zeros((N, 2)), DT)
+    g4 = np.array([10.0, 0.0, 0.0, 0.0])
+    budget = 1.0 * convenience(ideal.states, g4, (1.0, 1.0, 0.1))     # binds
+    plan = opt.solve_follower(x0, goal, np.zeros((0, 3)), other[None, :, :2], ideal, budget,
+                              iterations=1)
+    f_next, a_mat, b_mat = dynamics.linearize(ideal.states[:-1], ideal.controls, DT)
+    predicted = (f_next + np.einsum('tij,tj->ti', a_mat, plan.states[:-1] - ideal.states[:-1])
+                 + np.einsum('tij,tj->ti', b_mat, plan.controls - ideal.controls))
+    assert np.max(np.abs(plan.states[1:] - predicted)) <= 1e-6
+    assert convenience(plan.states, g4, (1.0, 1.0, 0.1)) <= budget * 1.01
+    assert_within_limits(plan.controls, plan.states)
+
+
+def test_returned_plan_keeps_the_budget_in_closed_loop_states():
+    planner = Planner(method_preset('ours'))
+    for gap in (2.5, 3.5, 5.0):
+        result = planner.plan(head_on_obs(gap=gap))
+        # J_incon = c(plan) / c(ideal) - 1 <= rho (0.2), to 1 %
+        assert result.diagnostics.inconvenience['robot'] <= 0.2 * 1.01 + 1e-9
+
+
+@pytest.mark.parametrize('speed', [-0.7, -0.01, 1.5, 1.51, 2.4, 4.0])
+def test_measured_speed_outside_limits_never_makes_the_qp_infeasible(speed):
+    planner = Planner(method_preset('ours'))
+    result = planner.plan(head_on_obs(robot_v=speed, human_v=speed))
+    assert result.diagnostics.mode == 'planning', result.diagnostics.message
+    assert result.diagnostics.qp_failures == 0
+    assert np.all(np.isfinite(result.robot_states))
+    assert np.all(np.isfinite(result.control))
+
+
+@pytest.mark.parametrize('method', ['ours', 'oc', 'vibr'])
+def test_agents_at_the_same_point_give_finite_plans(method):
+    planner = Planner(method_preset(method))
+    obs = Observation(robot_state=[1.0, 1.0, 0.0, 0.0], robot_goal=[5.0, 1.0],
+                      human_states=[[1.0, 1.0, math.pi, 0.0]], human_goals=[[-3.0, 1.0]])
+    result = planner.plan(obs)
+    assert result.diagnostics.qp_failures == 0
+    assert np.all(np.isfinite(result.robot_states))
+    assert np.all(np.isfinite(result.human_states[0]))
+
+
+def test_goal_on_top_of_the_robot_and_far_wrapped_heading():
+    planner = Planner(method_preset('ours'))
+    obs = Observation(robot_state=[2.0, 2.0, 13.0, 0.3], robot_goal=[2.0, 2.0],
+                      human_states=[[6.0, 2.0, -9.0, 1.0]])
+    result = planner.plan(obs)
+    assert result.diagnostics.mode == 'planning'
+    assert np.all(np.isfinite(result.robot_states))
+    assert abs(result.robot_states[-1, 2] - 13.0) < math.pi     # heading is not wrapped
+
+
+@pytest.mark.parametrize('field,value', [('robot_state', [0.0, math.nan, 0.0, 0.0]),
+                                         ('robot_goal', [math.inf, 0.0]),
+                                         ('human_states', [[1.0, 2.0, 0.0, math.nan]])])
+def test_non_finite_input_is_refused_with_its_name(field, value):
+    kwargs = dict(robot_state=[0.0, 0.0, 0.0, 0.0], robot_goal=[1.0, 0.0],
+                  human_states=[[3.0, 0.0, 0.0, 0.0]])
+    kwargs[field] = value
+    with pytest.raises(InvalidObservation, match=field):
+        Planner().plan(Observation(**kwargs))
+
+
+def test_unknown_human_goal_is_inferred_straight_ahead():
+    planner = Planner(method_preset('ours'))
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 1.0], robot_goal=[10.0, 0.0],
+                      human_states=[[8.0, 3.0, -math.pi / 2, 1.0]])
+    result = planner.plan(obs)
+    human = result.human_states[0]
+    assert human[-1, 1] < 3.0 - 1.0           # keeps walking in -y
+    assert abs(human[-1, 0] - 8.0) < 1.0
+
+
+def test_walls_keep_the_plan_on_the_free_side():
+    planner = Planner(method_preset('ours'))
+    wall = Wall(p1=(0.0, 1.0), p2=(10.0, 1.0), free_side=(0.0, 0.0))
+    obs = Observation(robot_state=[0.0, 0.0, 0.6, 1.0], robot_goal=[8.0, 5.0],
+                      human_states=[[9.0, 0.0, math.pi, 0.5]], walls=(wall,))
+    result = planner.plan(obs)
+    # agent radius = collision radius / 2: the centre stays 0.5 m from the wall
+    assert np.all(result.robot_states[1:, 1] <= 1.0 - 0.5 + 1e-3)
+
+
+def test_peripheral_agents_push_the_plan_away():
+    planner = Planner(method_preset('ours'))
+    base = dict(robot_state=[0.0, 0.0, 0.0, 1.0], robot_goal=[10.0, 0.0],
+                human_states=np.zeros((0, 4)))
+    alone = planner.plan(Observation(**base))
+    planner.reset()
+    crowded = planner.plan(Observation(**base, peripheral_states=[[3.0, 0.3, math.pi, 0.5]]))
+    other = np.array([3.0, 0.3]) + 0.5 * np.array([-1.0, 0.0]) * np.arange(N + 1)[:, None] * DT
+    d_alone = np.min(np.hypot(*(alone.robot_states[:, :2] - other).T))
+    d_crowded = np.min(np.hypot(*(crowded.robot_states[:, :2] - other).T))
+    assert d_crowded > d_alone + 0.3
+
+
+def test_failed_solve_falls_back_to_the_shifted_plan_then_brakes():
+    params = with_overrides(method_preset('ours'), {'solver.max_iter': 10})
+    planner = Planner(method_preset('ours'))
+    first = planner.plan(head_on_obs())
+    assert first.diagnostics.mode == 'planning'
+    # Same planner memory, a solver that cannot finish: the next steps fall back.
+    planner.ibr = Planner(params).ibr
+    second = planner.plan(head_on_obs())
+    assert second.diagnostics.mode == 'fallback_shifted'
+    assert np.allclose(second.control, first.robot_controls[1])
+    fresh = Planner(params)
+    braking = fresh.plan(head_on_obs(robot_v=1.2))
+    assert braking.diagnostics.mode == 'fallback_brake'
+    assert braking.control[0] == 0.0 and braking.control[1] == pytest.approx(-1.5)
+    assert 'QP failed' in braking.diagnostics.message
+
+
+def test_deadline_returns_an_earlier_ibr_round():
+    params = with_overrides(method_preset('ours'), {'ibr_rounds': 20, 'max_planning_ms': 1.0})
+    result = Planner(params).plan(head_on_obs())
+    assert result.diagnostics.ibr_rounds < 20
+    assert 'deadline' in result.diagnostics.message
+
+
+def test_human_presets_plan_from_the_human_side():
+    for model in ('ibr', 'oc', 'less_cooperative', 'unaware'):
+        result = Planner(human_preset(model), name='human').plan(head_on_obs())
+        assert np.all(np.isfinite(result.control))

@@ -1,0 +1,168 @@
+"""The follower QP against the exact convex QCQP, and the properties of returned plans."""
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from legible_nav import dynamics
+from legible_nav.params import AgentCost, Limits, SolverSettings
+from legible_nav.qp import (QPShape, TrajectoryQP, budget_hessian, convenience,
+                            convenience_and_gradient, hessian_times)
+from legible_nav.trajopt import AgentOptimizer, Trajectory, straight_line_guess
+
+N, DT = 25, 0.1
+LIMITS = Limits()
+
+
+def optimizer(cost=None, name='robot'):
+    return AgentOptimizer(name, cost or AgentCost(), LIMITS, N, DT, SolverSettings(), 1e4)
+
+
+def head_on_case(offset=0.3, speed=1.0, gap=4.0):
+    """Ego moving +x toward an agent moving -x, slightly offset: avoiding must cost."""
+    x0 = np.array([0.0, 0.0, 0.0, speed])
+    goal = np.array([10.0, 0.0, 0.0])
+    other0 = np.array([gap, offset, np.pi, speed])
+    opt = optimizer()
+    ideal = opt.solve_ideal(x0, goal, np.zeros((0, 3)), straight_line_guess(x0, goal, N, DT))
+    other = dynamics.rollout(other0, np.zeros((N, 2)), DT)
+    return opt, x0, goal, ideal, other[None, :, :2]
+
+
+def objective(cost, states, controls, slack, lin, goal):
+    """The follower objective, written out independently of the QP assembly."""
+    mark = cost.markup ** np.arange(1, N + 1)
+    run = np.sum(mark * (cost.control_weights[0] * controls[:, 0] ** 2
+                         + cost.control_weights[1] * controls[:, 1] ** 2))
+    term = np.sum(np.array(cost.goal_weights) * (states[-1, :2] - goal[:2]) ** 2)
+    trust = cost.trust_weight * (np.sum((states[1:] - lin.states[1:]) ** 2)
+                                 + np.sum((controls - lin.controls) ** 2))
+    disc = cost.slack_weight * cost.slack_discount ** np.arange(1, N + 1)
+    return float(run + term + trust + np.sum(disc * slack ** 2))
+
+
+def exact_qcqp(cost, x0, goal, lin, others, budget, solver):
+    """The same linearised follower problem with the budget kept quadratic, via CVXPY."""
+    f_next, a_mat, b_mat = dynamics.linearize(lin.states[:-1], lin.controls, DT)
+    xs = cp.Variable((N, 4))
+    us = cp.Variable((N, 2))
+    eps = cp.Variable((len(others), N))
+    cons = [eps >= 0, cp.abs(us[:, 0]) <= LIMITS.omega_max,
+            cp.abs(us[:, 1]) <= LIMITS.accel_max, xs[:, 3] >= LIMITS.v_min,
+            xs[:, 3] <= LIMITS.v_max]
+    for t in range(N):
+        prev = x0 if t == 0 else xs[t - 1]
+        prev_lin = lin.states[t]
+        cons.append(xs[t] == f_next[t] + a_mat[t] @ (prev - prev_lin)
+                    + b_mat[t] @ (us[t] - lin.controls[t]))
+    for m, o in enumerate(others):
+        for t in range(1, N + 1):
+            d = lin.states[t, :2] - o[t]
+            cons.append(d @ d + 2 * d @ (xs[t - 1, :2] - lin.states[t, :2])
+                        - cost.collision_radius ** 2 >= -eps[m, t - 1])
+    w1, w2, w3 = cost.inconvenience_weights
+    pos = cp.vstack([x0[None, :2], xs[:, :2]])
+    vel = cp.hstack([x0[3:4], xs[:, 3]])
+    g4 = np.array([goal[0], goal[1], goal[2], 0.0])
+    c_expr = (w1 * cp.sum_squares(pos[1:] - pos[:-1]) + w2 * cp.sum_squares(vel[1:N] - vel[:N - 1])
+              + w3 * cp.sum_squares(xs[N - 1] - g4))
+    if budget is not None:
+        cons.append(c_expr <= budget)
+    mark = cost.markup ** np.arange(1, N + 1)
+    disc = cost.slack_weight * cost.slack_discount ** np.arange(1, N + 1)
+    obj = (cp.sum(cp.multiply(mark, cost.control_weights[0] * cp.square(us[:, 0])
+                              + cost.control_weights[1] * cp.square(us[:, 1])))
+           + cost.goal_weights[0] * cp.square(xs[N - 1, 0] - goal[0])
+           + cost.goal_weights[1] * cp.square(xs[N - 1, 1] - goal[1])
+           + cost.trust_weight * (cp.sum_squares(xs - lin.states[1:])
+                                  + cp.sum_squares(us - lin.controls))
+           + cp.sum(cp.multiply(np.tile(disc, (len(others), 1)), cp.square(eps))))
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    # Clarabel needs these tolerances on this QCQP (its defaults fail or are inaccurate,
+    # qp_notes.md); ECOS solves it at its defaults.
+    kwargs = ({'tol_gap_abs': 1e-6, 'tol_gap_rel': 1e-6, 'tol_feas': 1e-6}
+              if solver == 'CLARABEL' else {})
+    prob.solve(solver=solver, **kwargs)
+    assert prob.status == 'optimal'
+    states = np.vstack([x0, xs.value])
+    return states, us.value, eps.value
+
+
+# (offset of the other agent, speed, budget as a multiple of c(ideal)): budgets at or just
+# below c(ideal) bind (the free answer exceeds them, multipliers 150-1100); 1.2 (the paper's
+# rho) does not here. (Budgets far tighter, with multipliers of several thousand, make the
+# objective so sensitive that 1e-3 agreement needs OSQP eps ~1e-7: not the planner's regime.)
+CASES = [(0.05, 1.0, 1.0), (0.6, 1.0, 1.0), (0.3, 0.5, 1.0), (0.05, 0.5, 0.99),
+         (0.6, 1.0, 1.2), (2.5, 1.0, 1.2)]
+
+
+@pytest.mark.parametrize('solver', ['CLARABEL', 'ECOS'])
+@pytest.mark.parametrize('offset,speed,factor', CASES)
+def test_follower_qp_matches_exact_qcqp(solver, offset, speed, factor):
+    opt, x0, goal, ideal, others = head_on_case(offset, speed)
+    g4 = np.array([goal[0], goal[1], goal[2], 0.0])
+    budget = factor * convenience(ideal.states, g4, opt.cost.inconvenience_weights)
+    qp = opt._qp('follower', QPShape(N, 1, 0, True))
+    sol = opt._solve_with_budget(qp, x0, goal, np.zeros((0, 3)), others, ideal, budget, None)
+    assert sol.status == 'solved'
+    ref_states, ref_controls, ref_eps = exact_qcqp(opt.cost, x0, goal, ideal, others, budget,
+                                                   solver)
+    ours = objective(opt.cost, sol.states, sol.controls, sol.collision_slack[0], ideal, goal)
+    ref = objective(opt.cost, ref_states, ref_controls, ref_eps[0], ideal, goal)
+    assert abs(ours - ref) <= 1e-3 * abs(ref)
+    assert np.max(np.abs(sol.states[:, :2] - ref_states[:, :2])) <= 1e-3
+    assert convenience(sol.states, g4, opt.cost.inconvenience_weights) <= budget * 1.01
+
+
+@pytest.mark.parametrize('offset,speed,factor', [c for c in CASES if c[2] <= 1.0])
+def test_budget_binds_in_the_tight_cases(offset, speed, factor):
+    """The comparison above is meaningful: there the budget is active and held exactly."""
+    opt, x0, goal, ideal, others = head_on_case(offset, speed)
+    g4 = np.array([goal[0], goal[1], goal[2], 0.0])
+    w = opt.cost.inconvenience_weights
+    budget = factor * convenience(ideal.states, g4, w)
+    free = opt.solve_follower(x0, goal, np.zeros((0, 3)), others, ideal, None)
+    assert convenience(free.states, g4, w) > budget * 1.001
+    held = opt.solve_follower(x0, goal, np.zeros((0, 3)), others, ideal, budget)
+    assert convenience(held.states, g4, w) == pytest.approx(budget, rel=1e-3)
+
+
+def test_convenience_gradient_and_hessian_match_finite_differences():
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(N + 1, 4))
+    g4 = np.array([3.0, -1.0, 0.5, 0.0])
+    w = (1.0, 1.0, 0.1)
+    value, grad = convenience_and_gradient(states, g4, w)
+    assert value == pytest.approx(convenience(states, g4, w))
+    eps = 1e-6
+    for t, i in [(1, 0), (5, 1), (N - 1, 3), (N, 2), (N, 3), (N - 2, 3)]:
+        d = np.zeros_like(states)
+        d[t, i] = eps
+        fd = (convenience(states + d, g4, w) - convenience(states - d, g4, w)) / (2 * eps)
+        assert grad[t, i] == pytest.approx(fd, abs=1e-6)
+    diag, off = budget_hessian(N, w)
+    direction = np.zeros_like(states)
+    direction[1:] = rng.normal(size=(N, 4))
+    hv = hessian_times(direction, diag, off)
+    _, g_plus = convenience_and_gradient(states + 1e-4 * direction, g4, w)
+    _, g_minus = convenience_and_gradient(states - 1e-4 * direction, g4, w)
+    fd = (g_plus - g_minus) / 2e-4
+    assert np.max(np.abs(hv[1:] - fd[1:])) < 1e-6
+
+
+def test_pattern_keeps_entries_that_are_zero_at_the_first_linearisation():
+    qp = TrajectoryQP(QPShape(N, 2, 1, True), AgentCost(), LIMITS, DT, SolverSettings(), 1e4)
+    x0 = np.array([0.0, 0.0, 0.0, 0.0])
+    guess = straight_line_guess(x0, np.array([5.0, 0.0, 0.0]), N, DT)
+    others = np.zeros((2, N + 1, 2)) + np.array([3.0, 0.0])
+    walls = np.array([[0.0, 1.0, -2.0]])
+    qp.solve(x0, np.array([5.0, 0.0, 0.0]), guess.states, guess.controls, others, walls,
+             budget=10.0, budget_lin=guess.states)
+    assert qp._solver is not None
+    # A second solve with every entry nonzero must be accepted by update() unchanged in size.
+    lin = Trajectory(guess.states + 0.1, guess.controls + 0.1)
+    lin.states[0] = x0
+    sol = qp.solve(x0, np.array([5.0, 0.0, 0.0]), lin.states, lin.controls, others, walls,
+                   budget=10.0, budget_lin=lin.states, budget_multiplier=2.0)
+    assert sol.status == 'solved'
+    assert len(qp.a_perm) == qp.a_entries.count

@@ -1,0 +1,87 @@
+"""Scenarios: the head-on set matches the reference CSV; scenario files are validated."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from legible_nav.scenarios import (HEAD_ON_RUNS, head_on, head_on_set, load_scenario_file,
+                                   parse_scenario, reference_head_on_states,
+                                   scenario_from_dict)
+
+REFERENCE_CSV = Path(__file__).resolve().parents[1].parent / 'shared' / 'reference' / \
+    'headon_robot_states.csv'
+
+
+@pytest.mark.skipif(not REFERENCE_CSV.exists(), reason=f'{REFERENCE_CSV} not present')
+def test_head_on_set_matches_the_reference_csv():
+    ref = reference_head_on_states(REFERENCE_CSV)
+    assert len(ref) == HEAD_ON_RUNS
+    for i, scenario in enumerate(head_on_set()):
+        start, goal = np.array(scenario.robot.start), np.array(scenario.robot.goal)
+        assert np.allclose(start, ref[i, :4], atol=1e-12)
+        assert np.allclose(goal[:2], ref[i, 4:6], atol=1e-12)
+        assert goal[2] == pytest.approx(ref[i, 6])       # goal heading = start heading
+        human = scenario.humans[0]
+        assert human.start == (10.0, 0.0, math.pi, 0.0)
+        assert human.goal[:2] == (0.0, 0.0)
+
+
+def test_head_on_index_out_of_range_is_refused():
+    with pytest.raises(ValueError, match='0, 198'):
+        head_on(199)
+    with pytest.raises(ValueError, match='head-on:K'):
+        parse_scenario('head-on:x')
+
+
+def test_scenario_file_round_trip(tmp_path):
+    text = """
+duration: 4.0
+robot: {start: [0, 0, 0, 0], goal: [8, 0]}
+humans:
+  - {start: [8, 0.2, 3.14159, 0.5], goal: [0, 0]}
+  - {start: [4, -4, 1.5708, 0.0], goal: [4, 4, 1.5708]}
+walls:
+  - {p1: [-1, 2], p2: [9, 2], free_side: [0, 0]}
+peripheral:
+  - {start: [6, -3, 1.0, 0.4]}
+"""
+    path = tmp_path / 'two.yaml'
+    path.write_text(text)
+    scenario = load_scenario_file(path)
+    assert scenario.name == 'two' and scenario.duration == 4.0
+    assert len(scenario.humans) == 2 and len(scenario.walls) == 1
+    assert scenario.humans[0].goal == (0.0, 0.0, 3.14159)
+    assert scenario.humans[1].goal == (4.0, 4.0, 1.5708)
+    again = scenario_from_dict(scenario.to_dict())
+    assert again.robot == scenario.robot and again.humans == scenario.humans
+    assert parse_scenario(str(path)).walls == scenario.walls
+
+
+@pytest.mark.parametrize('data,message', [
+    ({'robot': {'start': [0, 0, 0, 0], 'goal': [1, 0]}}, 'at least one human'),
+    ({'robot': {'start': [0, 0, 0], 'goal': [1, 0]}, 'humans': [{'start': [1, 1, 0, 0],
+                                                                 'goal': [0, 0]}]}, 'start'),
+    ({'robot': {'start': [0, 0, 0, 0], 'goal': [1, 0]}, 'humans': [{'start': [1, 1, 0, 0]}]},
+     'humans\\[0\\]'),
+    ({'robot': {'start': [0, 0, 0, 0], 'goal': [1, 0]},
+      'humans': [{'start': [1, 1, 0, 0], 'goal': [0, 0]}],
+      'walls': [{'p1': [0, 1], 'p2': [5, 1], 'free_side': [2, 1]}]}, 'free_side'),
+    ({'robot': {'start': [0, 0, 0, 0], 'goal': [1, 0]},
+      'humans': [{'start': [1, 1, 0, 0], 'goal': [0, 0]}], 'speed': 3}, 'unknown'),
+    ({'robot': {'start': [0, 0, 0, 'nan'], 'goal': [1, 0]},
+      'humans': [{'start': [1, 1, 0, 0], 'goal': [0, 0]}]}, 'finite'),
+])
+def test_bad_scenarios_are_refused_with_the_reason(data, message):
+    with pytest.raises(ValueError, match=message):
+        scenario_from_dict(data)
+
+
+def test_missing_or_invalid_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match='not found'):
+        load_scenario_file(tmp_path / 'nope.yaml')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('robot: [unclosed')
+    with pytest.raises(ValueError, match='not valid YAML'):
+        load_scenario_file(bad)
