@@ -19,7 +19,7 @@ setup(
     python_requires='>=3.10',
     install_requires=['numpy', 'scipy', 'osqp>=1.0', 'pyyaml', 'matplotlib', 'tqdm'],
     extras_require={
-        'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'rosbags>=0.10'],
+        'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'rosbags>=0.11,<0.12'],
         'hj': ['hj-reachability>=0.7', 'jax'],
         'reference': ['cvxpy', 'ecos', 'clarabel'],
         'test': ['pytest', 'pytest-timeout', 'hypothesis', 'cvxpy', 'ecos', 'clarabel', 'mcap',

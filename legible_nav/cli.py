@@ -19,7 +19,6 @@ EXTERNAL_COMMANDS = {
     'bench': ('legible_nav.benchmark', 'planning-time benchmark (ours vs reference)'),
     'experiment': ('legible_nav.experiments', "the paper's batch experiments"),
     'bag-metrics': ('legible_nav.bag_analysis', 'metrics and a plot from a recorded bag'),
-    'hj-build': ('legible_nav.baselines.hj', 'build and cache the HJ value table'),
 }
 
 
@@ -99,6 +98,35 @@ def run_episode_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_hj_build_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `hj-build`."""
+    parser.add_argument('--shape', type=int, nargs=5, metavar=('NX', 'NY', 'NTH', 'NVH', 'NVR'),
+                        default=None, help='grid nodes (default 41 41 16 10 10)')
+    parser.add_argument('--extent', type=float, default=None, help='|x_rel|, |y_rel| (m)')
+    parser.add_argument('--horizon', type=float, default=None, help='tube horizon (s)')
+    parser.add_argument('--accuracy', default=None, help="hj_reachability accuracy")
+    parser.add_argument('--small', action='store_true', help='the small test grid')
+    parser.add_argument('--cache-dir', default=None,
+                        help='default $LEGIBLE_NAV_CACHE or ~/.cache/legible_nav')
+    parser.add_argument('--force', action='store_true', help='rebuild even if cached')
+
+
+def run_hj_build(args: argparse.Namespace) -> int:
+    """Build (or find) the HJ value table and say where it is."""
+    import dataclasses
+    from legible_nav.baselines import hj
+    spec = hj.SMALL_GRID if args.small else hj.HJGridSpec()
+    changes = {k: v for k, v in (('shape', tuple(args.shape) if args.shape else None),
+                                 ('extent', args.extent), ('horizon', args.horizon),
+                                 ('accuracy', args.accuracy)) if v is not None}
+    spec = dataclasses.replace(spec, **changes)
+    table = hj.build_value_table(spec, args.cache_dir, force=args.force)
+    size = table.path.stat().st_size if table.path else 0
+    print(f'{table.path}  ({size / 1e6:.1f} MB, built in '
+          f"{table.meta.get('build_seconds', 0.0):.0f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser."""
     parser = argparse.ArgumentParser(prog='python -m legible_nav',
@@ -108,6 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     ep = sub.add_parser('episode', help='one in-process closed-loop episode')
     add_episode_arguments(ep)
     ep.set_defaults(handler=run_episode_command)
+    bag = sub.add_parser('bag', help='rosbag2 directories: info BAG, recover BAG [-o OUT]',
+                         add_help=False)
+    bag.set_defaults(handler=None)     # main() hands `bag ...` to legible_nav.bags
+    hj = sub.add_parser('hj-build', help='build and cache the HJ value table')
+    add_hj_build_arguments(hj)
+    hj.set_defaults(handler=run_hj_build)
     for name, (module_name, help_text) in EXTERNAL_COMMANDS.items():
         try:
             module = importlib.import_module(module_name)
@@ -130,6 +164,10 @@ def _unavailable(name: str, err: Exception) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ['bag']:
+        from legible_nav.bags import main as bag_main
+        return int(bag_main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args) or 0)

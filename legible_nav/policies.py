@@ -12,16 +12,20 @@ ROBOT_METHODS = METHODS + ('sfm', 'hj')
 
 
 def make_robot_policy(method: str, overrides: dict[str, Any] | None = None) -> RobotPolicy:
-    """'ours', 'oc', 'vibr' (IBR planner presets, with dotted-key overrides), 'sfm', 'hj'."""
+    """Return the policy of a method.
+
+    'ours', 'oc', 'vibr': IBR planner presets, with dotted-key overrides of PlannerParams;
+    'sfm', 'hj': the baselines, with overrides as fields of SFMParams / HJParams.
+    """
     if method in METHODS:
         params = method_preset(method)
         if overrides:
             params = with_overrides(params, overrides)
         return Planner(params, name='robot')
     if method == 'sfm':
-        from legible_nav.baselines.sfm import SocialForcePolicy
-        return SocialForcePolicy(**(overrides or {}))
+        from legible_nav.baselines.sfm import SFMParams, SocialForcePolicy
+        return SocialForcePolicy(SFMParams(**(overrides or {})))
     if method == 'hj':
-        from legible_nav.baselines.hj import HJFilterPolicy
-        return HJFilterPolicy(**(overrides or {}))
+        from legible_nav.baselines.hj import HJParams, HJPolicy
+        return HJPolicy(HJParams(**(overrides or {})))
     raise ValueError(f'unknown method {method!r}; choose one of {ROBOT_METHODS}')

@@ -1,0 +1,261 @@
+"""SFM baseline: Helbing & Molnar (1995) social forces, turned into DEU controls.
+
+Force on the robot (agent a), per unit mass (m/s^2):
+
+    F = (v_des e_goal - v_a) / tau                                   goal attraction
+        + sum_b w(e_goal, -f_ab) f_ab                                every other agent
+        + sum_walls (U0 / R) exp(-(d - radius) / R) n                walls (optional)
+
+with v_a = v [cos(theta), sin(theta)] the robot's velocity and e_goal the unit vector to its
+goal. The repulsion from agent b is f_ab = -grad_r V(b(r)), V(b) = A exp(-b / B), r = p_a - p_b,
+where b is the semi-minor axis of the ellipse through p_a with foci p_b and p_b + s e_b: the
+other agent's position and the point it reaches after one step along its *heading* e_b,
+s = v_b dt_step (Helbing & Molnar eq. 4):
+
+    2 b = sqrt((|r| + |r - s e_b|)^2 - s^2).
+
+The ellipse stretches ahead of a walking agent, so people in front of it are pushed earlier.
+Field of view (eq. 7): w = 1 when the other agent is within the half-angle psi of the desired
+direction, e_goal . (-f_ab) >= |f_ab| cos(psi), else c. In Helbing & Molnar the angle is the
+half-angle (their 2 phi = 200 deg, i.e. phi = 100 deg, with c = 0.5) and the direction is the
+desired direction of motion e; we read the reference's psi = pi/6 the same way: a 60 deg cone
+around the direction to the goal, c = 0.3 outside it. Interacting humans and peripheral agents
+repel alike. Walls use Helbing & Molnar's exponential wall potential (U0 = 10 m^2/s^2,
+R = 0.2 m) on the distance to the wall line less the robot's radius (0.5 m).
+
+Constants: tau = 2 s, A = 2 m^2/s^2, B = 2 m, psi = pi/6, c = 0.3 (the reference's), step time
+dt_step = 2 s (Helbing & Molnar's Delta t), desired speed v_des = v_max = 1.5 m/s.
+**Deviation:** the reference drives at 2 m/s without limits; here the common limits hold.
+
+To DEU controls: a = F . heading, omega = F . normal / max(v, speed_epsilon). A unicycle turns
+its velocity with lateral acceleration v omega, so omega = F_lat / v realises the lateral force;
+speed_epsilon = 0.1 m/s keeps that finite at rest, where any lateral force above
+0.1 m/s^2 then turns the robot in place at full rate (the wanted behaviour: face the force).
+Each component is then clipped to its limit (|omega| <= 1 rad/s, |a| <= 1.5 m/s^2, and the
+speed after one step within [0, 1.5] m/s) -- clipped, not scaled.
+
+**Addition:** an arrival cap. The speed after one step is kept below sqrt(2 b d), d the
+distance to the goal, b = ``arrival_deceleration`` = 1 m/s^2 (below the 1.5 m/s^2 limit, so
+the cap can always be met): the robot brakes onto its goal instead of overshooting it (with
+tau = 2 s the goal force alone brakes far too late, and a unicycle that overshoots cannot turn
+back while the force points straight behind it). The cap binds only within
+v_max^2 / (2 b) = 1.125 m of the goal; the 5 s head-on episodes never get that close.
+
+The plan is a rollout of N = 25 steps (dt = 0.1 s) holding the control (its acceleration cut
+where the speed would leave [0, v_max]); the humans' predictions are constant velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+
+import numpy as np
+
+from legible_nav import dynamics
+from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult, Wall
+from legible_nav.params import _check, Limits
+from legible_nav.planner import validate_observation
+
+
+@dataclass(frozen=True)
+class SFMParams:
+    """Social force model constants and the controller around it."""
+
+    relaxation_time: float = 2.0     # tau (s)
+    desired_speed: float = 1.5       # v_des (m/s); the common v_max
+    strength: float = 2.0            # A (m^2/s^2)
+    interaction_range: float = 2.0   # B (m)
+    step_time: float = 2.0           # Delta t: the other's step s = v_b Delta t (s)
+    fov_half_angle: float = math.pi / 6   # psi (rad), half-angle of the field of view
+    outside_weight: float = 0.3      # c: weight of agents outside the field of view
+    wall_strength: float = 10.0      # U0 (m^2/s^2); 0 ignores walls
+    wall_range: float = 0.2          # R (m)
+    radius: float = 0.5              # the robot's radius, kept off walls (m)
+    arrival_deceleration: float = 1.0   # b: speed capped by sqrt(2 b d) near the goal; 0 off
+    speed_epsilon: float = 0.1       # omega = F_lat / max(v, speed_epsilon) (m/s)
+    limits: Limits = field(default_factory=Limits)
+    dt: float = 0.1                  # control period (s)
+    horizon: int = 25                # steps of the returned rollout
+
+    def __post_init__(self) -> None:
+        _check('relaxation_time', self.relaxation_time, 0.0, 100.0, low_open=True)
+        _check('desired_speed', self.desired_speed, 0.0, 10.0, low_open=True)
+        _check('strength', self.strength, 0.0, 1e4)
+        _check('interaction_range', self.interaction_range, 0.0, 100.0, low_open=True)
+        _check('step_time', self.step_time, 0.0, 100.0)
+        _check('fov_half_angle', self.fov_half_angle, 0.0, math.pi)
+        _check('outside_weight', self.outside_weight, 0.0, 1.0)
+        _check('wall_strength', self.wall_strength, 0.0, 1e4)
+        _check('wall_range', self.wall_range, 0.0, 100.0, low_open=True)
+        _check('radius', self.radius, 0.0, 10.0)
+        _check('arrival_deceleration', self.arrival_deceleration, 0.0,
+               self.limits.accel_max)
+        _check('speed_epsilon', self.speed_epsilon, 0.0, 10.0, low_open=True)
+        _check('dt', self.dt, 0.0, 1.0, low_open=True)
+        _check('horizon', self.horizon, 1, 400)
+
+
+def goal_force(state: np.ndarray, goal: np.ndarray, params: SFMParams) -> np.ndarray:
+    """(v_des e - v) / tau, e the unit vector to the goal."""
+    to_goal = np.asarray(goal[:2], float) - state[:2]
+    dist = float(np.hypot(*to_goal))
+    velocity = state[3] * np.array([math.cos(state[2]), math.sin(state[2])])
+    if dist < 1e-9:
+        return -velocity / params.relaxation_time
+    return (params.desired_speed * to_goal / dist - velocity) / params.relaxation_time
+
+
+def ellipse_semi_minor(r: np.ndarray, step: float, heading: np.ndarray) -> float:
+    """Return Helbing & Molnar's b (eq. 4): 2b = sqrt((|r| + |r - s e|)^2 - s^2)."""
+    d1 = float(np.hypot(*r))
+    d2 = float(np.hypot(*(r - step * heading)))
+    return 0.5 * math.sqrt(max((d1 + d2) ** 2 - step * step, 0.0))
+
+
+def _potential_slope(b: float, params: SFMParams) -> float:
+    """-dV/db of V(b) = A exp(-b / B)."""
+    return params.strength / params.interaction_range * math.exp(-b / params.interaction_range)
+
+
+def repulsion(robot_xy: np.ndarray, other: np.ndarray, params: SFMParams) -> np.ndarray:
+    """f_ab = -grad_r A exp(-b / B) from an agent [x, y, theta, v] (before the FOV weight)."""
+    r = np.asarray(robot_xy, float) - other[:2]
+    speed, heading_angle = float(other[3]), float(other[2])
+    if speed < 0:       # walking backwards: the same velocity as |v| the other way round
+        speed, heading_angle = -speed, heading_angle + math.pi
+    e = np.array([math.cos(heading_angle), math.sin(heading_angle)])
+    step = speed * params.step_time
+    r2 = r - step * e
+    d1 = float(np.hypot(*r))
+    d2 = float(np.hypot(*r2))
+    if d1 < 1e-9 or d2 < 1e-9:
+        # At a focus the gradient of b is undefined: push straight away from the agent
+        # (or from its heading if both stand on the same point).
+        away = r if d1 >= 1e-9 else -e
+        away = away / max(float(np.hypot(*away)), 1e-12)
+        b = ellipse_semi_minor(r, step, e)
+        return _potential_slope(b, params) * away
+    total = d1 + d2
+    b = 0.5 * math.sqrt(max(total * total - step * step, 0.0))
+    unit_sum = r / d1 + r2 / d2
+    # grad b = (d1 + d2) / (4 b) (r/d1 + r2/d2); b -> 0 only on the segment between the foci,
+    # where unit_sum -> 0 too; a floor on b keeps the force finite (controls are clipped).
+    grad_b = total / (4.0 * max(b, 1e-6)) * unit_sum
+    return _potential_slope(b, params) * grad_b
+
+
+def fov_weight(desired: np.ndarray, force: np.ndarray, params: SFMParams) -> float:
+    """1 if the force's source (-force) is within psi of the desired direction, else c."""
+    norm = float(np.hypot(*force))
+    if norm < 1e-12:
+        return 1.0
+    return 1.0 if float(desired @ -force) >= norm * math.cos(params.fov_half_angle) \
+        else params.outside_weight
+
+
+def wall_force(robot_xy: np.ndarray, wall: Wall, params: SFMParams) -> np.ndarray:
+    """Helbing & Molnar's wall repulsion on the distance to the wall line less the radius."""
+    n, offset = wall.halfplane()
+    gap = float(n @ robot_xy) - offset - params.radius
+    return params.wall_strength / params.wall_range * math.exp(-gap / params.wall_range) * n
+
+
+def social_force(obs: Observation, params: SFMParams) -> np.ndarray:
+    """Return the total 2-D force (m/s^2) on the robot."""
+    state = obs.robot_state
+    force = goal_force(state, obs.robot_goal, params)
+    to_goal = obs.robot_goal[:2] - state[:2]
+    dist = float(np.hypot(*to_goal))
+    desired = to_goal / dist if dist > 1e-9 else \
+        np.array([math.cos(state[2]), math.sin(state[2])])
+    for other in np.vstack([obs.human_states, obs.peripheral_states]):
+        f = repulsion(state[:2], other, params)
+        force = force + fov_weight(desired, f, params) * f
+    if params.wall_strength > 0:
+        for wall in obs.walls:
+            force = force + wall_force(state[:2], wall, params)
+    return force
+
+
+def arrival_speed_cap(state: np.ndarray, goal: np.ndarray, params: SFMParams) -> float:
+    """sqrt(2 b d): the highest speed from which braking at b stops at the goal."""
+    if params.arrival_deceleration <= 0:
+        return math.inf
+    dist = float(np.hypot(goal[0] - state[0], goal[1] - state[1]))
+    return math.sqrt(2.0 * params.arrival_deceleration * dist)
+
+
+def force_to_control(state: np.ndarray, force: np.ndarray, params: SFMParams,
+                     speed_cap: float = math.inf) -> np.ndarray:
+    """[omega, a] from a 2-D force: along-heading part -> a, lateral part / v -> omega.
+
+    Each component is clipped to its limit; a also so the next speed stays in [v_min, v_max]
+    and below speed_cap.
+    """
+    th, v = float(state[2]), float(state[3])
+    heading = np.array([math.cos(th), math.sin(th)])
+    normal = np.array([-math.sin(th), math.cos(th)])
+    lim = params.limits
+    accel = float(force @ heading)
+    omega = float(force @ normal) / max(v, params.speed_epsilon)
+    omega = min(max(omega, -lim.omega_max), lim.omega_max)
+    a_lo = max(-lim.accel_max, (lim.v_min - v) / params.dt)
+    a_hi = min(lim.accel_max, (min(lim.v_max, speed_cap) - v) / params.dt)
+    a_hi = max(a_hi, a_lo)          # speed measured outside the limits: brake fully
+    accel = min(max(accel, a_lo), a_hi)
+    return np.array([omega, accel])
+
+
+def held_controls(state: np.ndarray, control: np.ndarray, params: SFMParams) -> np.ndarray:
+    """Hold the control over the horizon, its acceleration cut at the speed limits."""
+    lim = params.limits
+    out = np.tile(np.asarray(control, float), (params.horizon, 1))
+    v = float(state[3])
+    for t in range(params.horizon):
+        a_lo = max(-lim.accel_max, (lim.v_min - v) / params.dt)
+        a_hi = max(min(lim.accel_max, (lim.v_max - v) / params.dt), a_lo)
+        out[t, 1] = min(max(out[t, 1], a_lo), a_hi)
+        v += out[t, 1] * params.dt
+    out[0] = control
+    return out
+
+
+def constant_velocity_states(states: np.ndarray, horizon: int, dt: float) -> list[np.ndarray]:
+    """(N+1, 4) constant-velocity predictions of agents (M, 4)."""
+    out = []
+    t = np.arange(horizon + 1) * dt
+    for s in np.asarray(states, float).reshape(-1, 4):
+        pred = np.tile(s, (horizon + 1, 1))
+        pred[:, 0] += s[3] * math.cos(s[2]) * t
+        pred[:, 1] += s[3] * math.sin(s[2]) * t
+        out.append(pred)
+    return out
+
+
+class SocialForcePolicy:
+    """RobotPolicy: Helbing & Molnar social forces, converted to clipped DEU controls."""
+
+    def __init__(self, params: SFMParams | None = None) -> None:
+        self.params = params if params is not None else SFMParams()
+
+    def reset(self) -> None:
+        """Nothing to forget: the model is memoryless."""
+
+    def plan(self, obs: Observation) -> PlanResult:
+        """Return the control of the current force, and a rollout holding it."""
+        start = time.perf_counter()
+        validate_observation(obs)
+        p = self.params
+        control = force_to_control(obs.robot_state, social_force(obs, p), p,
+                                   arrival_speed_cap(obs.robot_state, obs.robot_goal, p))
+        controls = held_controls(obs.robot_state, control, p)
+        states = dynamics.rollout(obs.robot_state, controls, p.dt)
+        diag = PlanDiagnostics(mode='planning', message='sfm')
+        out = PlanResult(control=control, robot_states=states, robot_controls=controls,
+                         human_states=constant_velocity_states(obs.human_states, p.horizon,
+                                                               p.dt),
+                         diagnostics=diag, dt=p.dt)
+        diag.planning_ms = 1e3 * (time.perf_counter() - start)
+        return out
