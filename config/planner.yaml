@@ -1,0 +1,67 @@
+# Parameters of the legible_nav planner node:
+#   ros2 run legible_nav planner --ros-args --params-file config/planner.yaml
+# (or lib/legible_nav/planner, or python -m legible_nav.nodes.planner, with the same args).
+# Every parameter has a description and its allowed range in the node
+# (ros2 param describe /planner <name>); a value outside it stops the node at start-up
+# with a message naming the parameter. Doubles need a decimal point (1.0, not 1).
+planner:
+  ros__parameters:
+    # Robot method preset: ours (legible & proactive IBR), oc, vibr, sfm, hj.
+    method: ours
+    rate_hz: 10.0               # planning rate (Hz), (0, 100]
+    lockstep: false             # true: plan once per state set, for the lockstep simulator
+    cmd_vel_stamped: true       # cmd_vel as TwistStamped (Nav2 enable_stamped_cmd_vel)
+    frame_id: odom              # world frame; poses/goals in other frames are rejected
+    robot_frame: base_link      # frame_id of the stamped cmd_vel
+    humans: [human]             # ids: topics <id>/pose, <id>/twist, <id>/goal_pose
+    goal_tolerance: 0.2         # m: stop at the goal; 0 = never stop
+    odom_timeout: 0.5           # s: older odometry -> zero velocity
+    human_timeout: 1.0          # s: older track -> constant-velocity peripheral agent
+    human_drop_timeout: 3.0     # s: older track -> dropped
+    walls_file: ''              # scenario YAML whose walls the planner avoids ('' = none)
+    # A real-time deadline per planning step (ms); 0 = none. Lockstep runs use 0.0, since
+    # a deadline makes the result depend on the CPU.
+    max_planning_ms: 80.0
+    # Overrides of the method preset (legible_nav/params.py). Unset, each takes the value
+    # of the preset chosen by `method`; the values below are those of `ours`. Uncomment to
+    # override (for any method).
+    # dt: 0.1                       # planner time step (s), (0, 1]
+    # horizon: 25                   # planning horizon N (steps), [2, 400]
+    # ibr_rounds: 3                 # IBR rounds K, [1, 50]
+    # ibr_tolerance: 0.0            # stop IBR early when no plan moves more (m); 0 = never
+    # respond: true                 # modelled humans respond to the robot (false = OC)
+    # wall_slack_weight: 10000.0    # weight of the wall-constraint slack, (0, 1e9]
+    # ego:                          # the robot's own problem
+    #   control_weights: [1.0, 1.0]     # R = diag(w_omega, w_a)
+    #   markup: 1.05                    # mu: running control cost weighted mu^(t+1), [0.5, 2]
+    #   goal_weights: [10.0, 10.0]      # Q_N on the final position
+    #   trust_weight: 5.0               # beta, proximal cost, [0, 1e6]
+    #   slack_weight: 150.0             # gamma_0 on collision slack squared, [0, 1e7]
+    #   slack_discount: 0.98            # gamma, (0, 1]
+    #   budget: 0.2                     # inconvenience budget rho, [0, 100]; negative = off
+    #   collision_radius: 1.0           # r = sum of both agents' radii (m), [0, 10]
+    #   inconvenience_weights: [1.0, 1.0, 0.1]
+    #   ideal_iterations: 3             # SCP iterations of the ideal problem, [1, 50]
+    #   follower_iterations: 1          # SCP iterations per follower solve, [1, 50]
+    # other:                        # the cost the robot assumes for each human (same keys)
+    #   markup: 1.05
+    #   budget: 0.2
+    # limits:                       # common to every agent
+    #   omega_max: 1.0                  # rad/s, (0, 10]
+    #   accel_max: 1.5                  # m/s^2, (0, 20]
+    #   v_min: 0.0                      # m/s, [-5, 5]
+    #   v_max: 1.5                      # m/s, (v_min, 10]
+    # solver:                       # OSQP
+    #   eps_abs: 1.0e-05                # (0, 1]
+    #   eps_rel: 1.0e-05                # [0, 1]
+    #   max_iter: 4000                  # [10, 1e6]
+    #   check_termination: 5            # [1, 1000]
+    #   polishing: false
+    #   budget_iterations: 6            # most budget corrections per solve, [1, 100]
+    # safety:                       # safety layer beyond the paper (off by default)
+    #   enabled: false
+    #   radius: 1.1                     # m
+    #   check_time: 1.5                 # s
+    #   slack_weight: 1000.0
+    #   iterations: 2
+    #   brake_radius: 0.5               # m

@@ -1,0 +1,31 @@
+# Parameters of the legible_nav simulator node:
+#   ros2 run legible_nav simulator --ros-args --params-file config/simulator.yaml
+simulator:
+  ros__parameters:
+    # lockstep: publish a state, wait for the planner's TwistStamped with its stamp, step
+    # (exactly reproducible; the planner needs lockstep: true). realtime: step every dt on
+    # the wall clock with the latest cmd_vel (human in the loop).
+    mode: lockstep
+    # 'head-on:K' (K in 0..198, the paper's head-on set) or a scenario YAML file; the
+    # optional robot_start, robot_goal, human_starts, human_goals override its agents.
+    scenario: head-on:0
+    # teleop (<id>/cmd_vel, last command held) or a simulated human: ibr, oc,
+    # less_cooperative, unaware, constant_velocity; comma-separated for one per human.
+    human_mode: ibr
+    seed: 0                     # seed of the human control noise
+    noise: 0.05                 # u (1 + noise xi), xi ~ N(0, I)
+    dt: 0.1                     # s
+    duration: -1.0              # s; 0 = never end; negative = the scenario's (5 s head-on)
+    goal_tolerance: -1.0        # m: end when all are this close; negative = scenario's
+    cmd_vel_stamped: true       # cmd_vel is TwistStamped (lockstep needs it)
+    frame_id: odom
+    robot_frame: base_link
+    cmd_timeout: 0.5            # realtime: brake when cmd_vel is older (s)
+    lockstep_timeout: 1.0       # lockstep: re-send the state when no answer came (s)
+    wait_for_subscribers: 1     # lockstep: start when odom has this many subscribers
+    # wait_for_topics: [cmd_vel, plan]   # lockstep: and when each has another subscriber
+    start_delay: 1.0            # lockstep: then wait this long (s) for all endpoints
+    exit_when_done: false
+    metrics_file: ''            # write the episode's metrics JSON here ('' = no)
+    method: ''                  # label for the metrics; '' = the planner's (/diagnostics)
+    diagnostics_timeout: 2.0    # s to wait at the end for the planner's /diagnostics

@@ -1,0 +1,123 @@
+"""
+Small helpers every legible_nav node uses: parameters, log throttling, shutdown races.
+
+Parameters: rclpy rejects an out-of-range or wrongly typed override at declaration with its own
+exceptions; these helpers turn them into ``ValueError('parameter NAME = VALUE is outside the
+allowed range [LOW, HIGH]')``, the same form the core's dataclasses use, so every bad
+parameter ends the node at start-up with one message naming it.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from typing import Any, Callable
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+def _override(node: Node, name: str) -> Any:
+    """Return the value given on the command line / params file for name, if any."""
+    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    param = overrides.get(name)
+    return None if param is None else param.value
+
+
+def _range_text(low: float | None, high: float | None) -> str:
+    lo = '-inf' if low is None else f'{low:g}'
+    hi = 'inf' if high is None else f'{high:g}'
+    return f'[{lo}, {hi}]'
+
+
+def declare(node: Node, name: str, default: Any, description: str, *,
+            low: float | None = None, high: float | None = None,
+            choices: tuple[str, ...] | None = None, read_only: bool = False) -> Any:
+    """
+    Declare one parameter and return its value; raise ValueError on a bad override.
+
+    A default given as a ``Parameter.Type`` declares the parameter without a value (an
+    optional string array, say); its value is then None unless overridden.
+    """
+    text = description
+    if choices:
+        text += f" (one of: {', '.join(choices)})"
+    descriptor = ParameterDescriptor(description=text, read_only=read_only)
+    if low is not None or high is not None:
+        descriptor.additional_constraints = f'allowed range {_range_text(low, high)}'
+        lo = -math.inf if low is None else low
+        hi = math.inf if high is None else high
+        if isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            descriptor.integer_range = [IntegerRange(
+                from_value=int(max(lo, -2**62)), to_value=int(min(hi, 2**62)), step=1)]
+        elif isinstance(default, float):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(max(lo, -1e300)), to_value=float(min(hi, 1e300)), step=0.0)]
+    try:
+        value = node.declare_parameter(name, default, descriptor).value
+    except InvalidParameterValueException:
+        raise ValueError(f'parameter {name} = {_override(node, name)!r} is outside the '
+                         f'allowed range {_range_text(low, high)}') from None
+    except InvalidParameterTypeException:
+        expected = default.name.lower() if isinstance(default, Parameter.Type) else \
+            {bool: 'a bool', int: 'an integer', float: 'a double (write 1.0, not 1)',
+             str: 'a string', list: 'an array'}.get(type(default), type(default).__name__)
+        raise ValueError(f'parameter {name} = {_override(node, name)!r} has the wrong type: '
+                         f'expected {expected}') from None
+    except ParameterException as err:
+        raise ValueError(f'parameter {name}: {err}') from None
+    if choices and value not in choices:
+        raise ValueError(f'parameter {name} = {value!r} is not allowed; choose one of '
+                         f'{list(choices)}')
+    return value
+
+
+def check_range(name: str, value: float, low: float, high: float, *,
+                low_open: bool = False) -> None:
+    """Raise ValueError naming the parameter unless low <= value <= high (low < value)."""
+    ok = math.isfinite(value) and (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        lo = '(' if low_open else '['
+        raise ValueError(f'parameter {name} = {value!r} is outside the allowed range '
+                         f'{lo}{low:g}, {high:g}]')
+
+
+class Throttle:
+    """At most one log line per key per period (rclpy throttles per call site only)."""
+
+    def __init__(self, period_s: float = 5.0) -> None:
+        self.period_ns = int(period_s * 1e9)
+        self.last: dict[str, int] = {}
+
+    def ready(self, key: str) -> bool:
+        """Tell whether key may log now (and then not again for a period)."""
+        now = time.monotonic_ns()
+        if now - self.last.get(key, -self.period_ns - 1) > self.period_ns:
+            self.last[key] = now
+            return True
+        return False
+
+
+def quiet_after_shutdown(callback: Callable) -> Callable:
+    """
+    Wrap a node callback so that an error caused by shutdown ends it silently.
+
+    SIGINT/SIGTERM shut the context down while a callback may still be running (a planning
+    step takes tens of ms); its next publish then raises. That is the normal end of the
+    node, not an error worth a traceback. Errors while the context is alive propagate.
+    """
+    @functools.wraps(callback)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return callback(self, *args, **kwargs)
+        except Exception:  # noqa: B902 - rclpy raises RCLError, which it does not export
+            if self.context.ok():
+                raise
+            return None
+    return wrapper

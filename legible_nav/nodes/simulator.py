@@ -1,0 +1,473 @@
+"""
+ROS 2 node ``simulator``: every agent integrated with the exact DEU model.
+
+The node drives ``legible_nav.simulation.World``, the same object the in-process
+``run_episode`` drives, so a ROS episode and an in-process one are the same computation:
+- the robot follows ``cmd_vel`` (Twist, or TwistStamped with ``cmd_vel_stamped``):
+  a = clip((v_cmd - v) / dt), omega = clip(omega_cmd);
+- each human follows ``human_mode``: ``teleop`` (``<id>/cmd_vel`` Twist, last command held)
+  or a simulated model (ibr, oc, less_cooperative, unaware, constant_velocity) with seeded
+  control noise.
+
+Two modes:
+- ``realtime``: a wall-clock timer steps every ``dt``; the robot uses the latest command
+  (braking when none arrived for ``cmd_timeout``); for a human in the loop.
+- ``lockstep``: publish the state stamped k dt (and /clock), wait for the TwistStamped whose
+  stamp is that state's (the planner's ``lockstep`` mode), then step. Nothing depends on
+  timing, so the run is exactly reproducible; a lost message is recovered by re-publishing
+  the same state after ``lockstep_timeout``.
+
+When the episode ends (``duration``, or every agent at its goal) the node logs the metrics
+(``legible_nav.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
+publishes them as JSON on ``episode/metrics`` (std_msgs/String, latched), writes them to
+``metrics_file`` and, with ``exit_when_done``, exits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from legible_nav.nodes import conversions as conv
+from legible_nav.nodes.node_tools import check_range, declare, quiet_after_shutdown, Throttle
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import String
+
+NODE_NAME = 'simulator'
+MODES = ('lockstep', 'realtime')
+PLANNER_DIAGNOSTICS = 'legible_nav planner'
+
+
+def _scenario_with_overrides(node: Node):
+    """Load the scenario of parameter ``scenario``, with the optional start/goal overrides."""
+    from legible_nav.scenarios import AgentSpec, parse_scenario
+
+    spec = declare(node, 'scenario', 'head-on:0', "'head-on:K' (K in 0..198, the paper's "
+                   'head-on set) or the path of a scenario YAML file', read_only=True)
+    try:
+        scenario = parse_scenario(spec)
+    except ValueError as err:
+        raise ValueError(f'parameter scenario = {spec!r}: {err}') from None
+    robot_start = declare(node, 'robot_start', Parameter.Type.DOUBLE_ARRAY,
+                          'override of the robot start [x, y, theta, v]', read_only=True)
+    robot_goal = declare(node, 'robot_goal', Parameter.Type.DOUBLE_ARRAY,
+                         'override of the robot goal [x, y] or [x, y, heading]',
+                         read_only=True)
+    human_starts = declare(node, 'human_starts', Parameter.Type.DOUBLE_ARRAY,
+                           'override of the human starts, 4 numbers per human',
+                           read_only=True)
+    human_goals = declare(node, 'human_goals', Parameter.Type.DOUBLE_ARRAY,
+                          'override of the human goals, 2 (or 3 with heading) per human',
+                          read_only=True)
+    robot = scenario.robot
+    if robot_start is not None or robot_goal is not None:
+        start = list(robot_start) if robot_start is not None else list(robot.start)
+        goal = list(robot_goal) if robot_goal is not None else list(robot.goal)
+        try:
+            robot = AgentSpec.make(start, goal)
+        except ValueError as err:
+            raise ValueError(f'parameters robot_start / robot_goal: {err}') from None
+    humans = scenario.humans
+    if human_starts is not None or human_goals is not None:
+        starts = np.asarray(human_starts if human_starts is not None
+                            else [v for h in humans for v in h.start], float)
+        if starts.size == 0 or starts.size % 4:
+            raise ValueError(f'parameter human_starts takes 4 numbers per human, got '
+                             f'{starts.size}')
+        n_h = starts.size // 4
+        goals = np.asarray(human_goals if human_goals is not None
+                           else [v for h in humans for v in h.goal], float)
+        if goals.size not in (2 * n_h, 3 * n_h):
+            raise ValueError(f'parameter human_goals takes 2 or 3 numbers for each of the '
+                             f'{n_h} humans, got {goals.size}')
+        goals = goals.reshape(n_h, -1)
+        try:
+            humans = tuple(AgentSpec.make(s, g) for s, g in zip(starts.reshape(n_h, 4), goals))
+        except ValueError as err:
+            raise ValueError(f'parameters human_starts / human_goals: {err}') from None
+    duration = declare(node, 'duration', -1.0, 'episode length (s); 0 = never end; '
+                       "negative = the scenario's", low=-1.0, high=1e6, read_only=True)
+    tolerance = declare(node, 'goal_tolerance', -1.0, 'end when every agent is this close to '
+                        "its goal (m); 0 = never; negative = the scenario's", low=-1.0,
+                        high=100.0, read_only=True)
+    changes: dict[str, Any] = {'robot': robot, 'humans': humans}
+    if duration > 0:
+        changes['duration'] = duration
+    if tolerance >= 0:
+        changes['goal_tolerance'] = tolerance
+    return dataclasses.replace(scenario, **changes), duration == 0
+
+
+class SimulatorNode(Node):
+    """The simulator node; raises ValueError at construction on a bad parameter."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        from legible_nav.humans import HUMAN_MODELS
+        from legible_nav.params import Limits
+        from legible_nav.simulation import DEFAULT_NOISE, TELEOP, World
+
+        self.mode = declare(self, 'mode', 'lockstep', 'lockstep (wait for the planner each '
+                            'step, reproducible) or realtime (wall clock)', choices=MODES,
+                            read_only=True)
+        scenario, never_end = _scenario_with_overrides(self)
+        n_h = len(scenario.humans)
+        self.dt = declare(self, 'dt', 0.1, 'simulation step (s)', low=1e-3, high=1.0,
+                          read_only=True)
+        check_range('dt', self.dt, 0.0, 1.0, low_open=True)
+        human_mode = declare(self, 'human_mode', 'ibr', 'how every human moves: teleop or '
+                             f"a model ({', '.join(HUMAN_MODELS)}); a comma-separated list "
+                             'gives one per human', read_only=True)
+        models = [m.strip() for m in human_mode.split(',')]
+        if len(models) == 1:
+            models = models * n_h
+        for m in models:
+            if m != TELEOP and m not in HUMAN_MODELS:
+                raise ValueError(f'parameter human_mode = {human_mode!r}: unknown mode {m!r}; '
+                                 f'choose {TELEOP} or one of {list(HUMAN_MODELS)}')
+        if len(models) != n_h:
+            raise ValueError(f'parameter human_mode = {human_mode!r} lists {len(models)} '
+                             f'modes for {n_h} humans')
+        self.seed = declare(self, 'seed', 0, 'seed of the human control noise', low=0,
+                            high=2**31 - 1, read_only=True)
+        noise = declare(self, 'noise', DEFAULT_NOISE, 'human control noise: u (1 + noise xi)',
+                        low=0.0, high=10.0, read_only=True)
+        limits = Limits(**{k: declare(self, f'limits.{k}', float(getattr(Limits(), k)),
+                                      f'common limit {k}', low=-10.0, high=20.0,
+                                      read_only=True)
+                           for k in ('omega_max', 'accel_max', 'v_min', 'v_max')})
+        ids = declare(self, 'humans', Parameter.Type.STRING_ARRAY, 'topic prefixes of the '
+                      "humans; default 'human' for one, else human_0, human_1, ...",
+                      read_only=True)
+        self.human_ids = list(ids) if ids else (['human'] if n_h == 1 else
+                                                [f'human_{i}' for i in range(n_h)])
+        if len(self.human_ids) != n_h:
+            raise ValueError(f'parameter humans lists {len(self.human_ids)} ids for the '
+                             f'{n_h} humans of the scenario')
+        self.peripheral_ids = [f'peripheral_{i}' for i in range(len(scenario.peripheral))]
+        self.cmd_vel_stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is '
+                                       'TwistStamped (else Twist)', read_only=True)
+        if self.mode == 'lockstep' and not self.cmd_vel_stamped:
+            raise ValueError('parameter mode = lockstep needs cmd_vel_stamped = true: each '
+                             'command is matched to its state by the stamp')
+        self.frame_id = declare(self, 'frame_id', 'odom', 'world frame', read_only=True)
+        self.robot_frame = declare(self, 'robot_frame', 'base_link', 'robot body frame',
+                                   read_only=True)
+        self.cmd_timeout = declare(self, 'cmd_timeout', 0.5, 'realtime: brake when no '
+                                   'cmd_vel arrived for this long (s)', low=0.0, high=3600.0)
+        self.lockstep_timeout = declare(self, 'lockstep_timeout', 1.0, 'lockstep: re-publish '
+                                        'the state when no answer came for this long (s)',
+                                        low=0.01, high=3600.0)
+        self.wait_for_subscribers = declare(
+            self, 'wait_for_subscribers', 1, 'lockstep: start once odom has this many '
+            'subscribers (planner + recorder = 2)', low=0, high=100)
+        wait_topics = declare(
+            self, 'wait_for_topics', Parameter.Type.STRING_ARRAY, 'lockstep: also start only '
+            'once each of these topics has a subscriber other than this node (a recorder of '
+            "the planner's topics, say)", read_only=True) or []
+        self.wait_for_topics = [self.resolve_topic_name(t) for t in wait_topics]
+        self.start_delay = declare(self, 'start_delay', 0.5, 'lockstep: wait this long (s) '
+                                   'after the subscribers appeared, so that every endpoint '
+                                   'has matched', low=0.0, high=60.0)
+        self.exit_when_done = declare(self, 'exit_when_done', False, 'exit when the episode '
+                                      'ends')
+        self.metrics_file = declare(self, 'metrics_file', '', 'write the metrics JSON here '
+                                    "('' = do not)")
+        self.method_label = declare(self, 'method', '', "method name for the metrics; '' = "
+                                    "the planner's, from /diagnostics")
+        self.diagnostics_timeout = declare(
+            self, 'diagnostics_timeout', 2.0, 'at the end, wait this long (s) for the '
+            "planner's /diagnostics (planning times, fallbacks)", low=0.0, high=60.0)
+
+        self.world = World(scenario, models, seed=self.seed, noise=noise, limits=limits,
+                           dt=self.dt)
+        if never_end:
+            self.world.max_steps = 2**62
+        self.models = models
+        self.teleop = {i for i, m in enumerate(models) if m == TELEOP}
+        self.dt_ns = int(round(self.dt * conv.NS_PER_S))
+
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', 10)
+        self.goal_pub = self.create_publisher(PoseStamped, 'goal_pose', latched)
+        self.metrics_pub = self.create_publisher(String, 'episode/metrics', latched)
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) \
+            if self.mode == 'lockstep' else None
+        self.agent_pubs = {}
+        for name in self.human_ids + self.peripheral_ids:
+            self.agent_pubs[name] = (
+                self.create_publisher(PoseStamped, f'{name}/pose', 10),
+                self.create_publisher(TwistStamped, f'{name}/twist', 10),
+                self.create_publisher(Odometry, f'{name}/odom', 10),
+                self.create_publisher(PoseStamped, f'{name}/goal_pose', latched))
+        cmd_type = TwistStamped if self.cmd_vel_stamped else Twist
+        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, 10)
+        self.teleop_cmd: dict[int, tuple[float, float]] = {}
+        for i in sorted(self.teleop):
+            self.create_subscription(Twist, f'{self.human_ids[i]}/cmd_vel',
+                                     lambda m, i=i: self._on_teleop(i, m), 10)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+
+        self.cmd: tuple[float, float] | None = None
+        self.cmd_received = 0.0          # monotonic s
+        self.phase = 'starting'
+        self.phase_since = time.monotonic()
+        self.awaiting: int | None = None     # lockstep: stamp (ns) of the state published
+        self.published_at = 0.0
+        self.latencies_ms: list[float] = []
+        self.pending_humans: np.ndarray | None = None
+        self.last_omega = 0.0
+        self.last_human_omega = np.zeros(n_h)
+        self.planner_diag: dict[str, str] | None = None
+        self.metrics: dict[str, Any] | None = None
+        self.exit_code: int | None = None
+        self._throttle = Throttle(5.0)
+        self._publish_goals()
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.mode == 'lockstep':
+            self.create_timer(0.01, self._lockstep_tick, clock=wall)
+        else:
+            self.create_timer(self.dt, self._realtime_tick, clock=wall)
+        self.get_logger().info(
+            f'{self.mode}: scenario {scenario.name}, humans {dict(zip(self.human_ids, models))}'
+            f', seed {self.seed}, {self.world.max_steps if not never_end else "unlimited"} '
+            f'steps of {self.dt:g} s')
+
+    # ------------------------------------------------------------ inputs
+    @quiet_after_shutdown
+    def _on_cmd_vel(self, msg: Twist | TwistStamped) -> None:
+        try:
+            cmd = conv.command_from_message(msg)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'cmd_vel: {err} (ignored)', throttle_duration_sec=5.0)
+            return
+        if self.mode == 'lockstep':
+            stamp = conv.stamp_to_ns(msg.header.stamp)
+            if self.phase not in ('stepping', 'final answer') or stamp != self.awaiting:
+                return        # an answer to an older state, or a repeat
+            self.cmd = cmd
+            self.latencies_ms.append(1e3 * (time.monotonic() - self.published_at))
+            self.awaiting = None
+            if self.phase == 'stepping':
+                self._step()
+            else:
+                self._set_phase('diagnostics')
+            return
+        self.cmd, self.cmd_received = cmd, time.monotonic()
+
+    def _on_teleop(self, i: int, msg: Twist) -> None:
+        try:
+            self.teleop_cmd[i] = conv.command_from_message(msg)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'{self.human_ids[i]}/cmd_vel: {err} (ignored)',
+                                      throttle_duration_sec=5.0)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith(PLANNER_DIAGNOSTICS):
+                self.planner_diag = conv.diagnostic_values(status)
+
+    # ------------------------------------------------------------ stepping
+    def _other_subscribers(self, topic: str) -> int:
+        """Count the subscriptions to topic in the graph that are not this node's."""
+        me = (self.get_name(), self.get_namespace())
+        return sum(1 for info in self.get_subscriptions_info_by_topic(topic)
+                   if (info.node_name, info.node_namespace) != me)
+
+    def _set_phase(self, phase: str) -> None:
+        self.phase, self.phase_since = phase, time.monotonic()
+
+    def _stamp_ns(self) -> int:
+        return self.world.steps * self.dt_ns
+
+    @quiet_after_shutdown
+    def _lockstep_tick(self) -> None:
+        now = time.monotonic()
+        if self.phase == 'starting':
+            subs = self.odom_pub.get_subscription_count()
+            pubs = self.count_publishers(self.resolve_topic_name('cmd_vel'))
+            unheard = [t for t in self.wait_for_topics if not self._other_subscribers(t)]
+            if subs < self.wait_for_subscribers or pubs < 1 or unheard:
+                self.phase_since = now
+                if unheard and self._throttle.ready('unheard'):
+                    self.get_logger().info(f'waiting for subscribers of {unheard}')
+                return
+            if now - self.phase_since < self.start_delay:
+                return
+            self.get_logger().info(f'{subs} odom subscribers, {pubs} cmd_vel publishers: '
+                                   f'starting')
+            self._set_phase('stepping')
+            self._publish_state()
+            self._prepare_humans()
+        elif self.phase in ('stepping', 'final answer'):
+            if now - self.published_at > self.lockstep_timeout:
+                if self.phase == 'final answer':
+                    self._set_phase('diagnostics')
+                    return
+                self.get_logger().warning(
+                    f'no cmd_vel for the state at t = {self.world.time:.2f} s after '
+                    f'{self.lockstep_timeout:g} s: publishing it again')
+                self._publish_state(repeat=True)
+        elif self.phase == 'diagnostics':
+            final = (self.world.steps - 1) * self.dt_ns
+            diag = self.planner_diag
+            covered = diag is not None and diag.get('last_stamp_ns', '') not in ('', 'None') \
+                and int(diag['last_stamp_ns']) >= final
+            if covered or now - self.phase_since > self.diagnostics_timeout:
+                self._finish()
+
+    @quiet_after_shutdown
+    def _realtime_tick(self) -> None:
+        if self.phase == 'starting':
+            self._set_phase('stepping')
+            self._publish_state()
+            return
+        if self.phase != 'stepping':
+            return        # done: the last state stays the last one recorded
+        self.pending_humans = None
+        self._prepare_humans()
+        fresh = self.cmd is not None and time.monotonic() - self.cmd_received <= self.cmd_timeout
+        if not fresh and self.cmd is not None:
+            self.get_logger().warning(f'cmd_vel older than cmd_timeout {self.cmd_timeout:g} s:'
+                                      f' braking', throttle_duration_sec=5.0)
+        if not fresh:
+            self.cmd = (0.0, 0.0)
+        self._step()
+
+    def _prepare_humans(self) -> None:
+        """
+        Compute the simulated humans' controls for the current state (noise drawn here).
+
+        Computed right after the state went out, while the planner plans in its own
+        process; the random draws are the same as in process (only humans use the rng).
+        """
+        self.pending_humans = self.world.human_controls()
+
+    def _step(self) -> None:
+        world = self.world
+        v_cmd, omega_cmd = self.cmd
+        robot_u = world.velocity_command_control(v_cmd, omega_cmd, world.robot[3])
+        humans = self.pending_humans.copy()
+        for i in self.teleop:
+            hv, hw = self.teleop_cmd.get(i, (world.human[i, 3], 0.0))
+            humans[i] = world.velocity_command_control(hv, hw, world.human[i, 3])
+        world.advance(robot_u, humans)
+        self.last_omega = float(robot_u[0])
+        self.last_human_omega = humans[:, 0].copy()
+        if world.done:
+            self._publish_state()
+            if self.mode == 'lockstep':
+                self._set_phase('final answer')   # let the planner answer the last state
+            else:
+                self._set_phase('diagnostics')
+                self._finish()
+            return
+        self._publish_state()
+        if self.mode == 'lockstep':
+            self._prepare_humans()
+
+    # ------------------------------------------------------------ outputs
+    def _publish_goals(self) -> None:
+        stamp = conv.ns_to_stamp(0)
+        self.goal_pub.publish(conv.goal_to_pose(self.world.robot_goal, stamp, self.frame_id))
+        for i, name in enumerate(self.human_ids):
+            self.agent_pubs[name][3].publish(conv.goal_to_pose(self.world.human_goals[i],
+                                                               stamp, self.frame_id))
+
+    def _publish_state(self, repeat: bool = False) -> None:
+        world = self.world
+        if self.mode == 'lockstep':
+            stamp_ns = self._stamp_ns()
+            self.clock_pub.publish(ClockMsg(clock=conv.ns_to_stamp(stamp_ns)))
+            self.awaiting = stamp_ns
+        else:
+            stamp_ns = self.get_clock().now().nanoseconds
+        stamp = conv.ns_to_stamp(stamp_ns)
+        self.published_at = time.monotonic()
+        self.odom_pub.publish(conv.state_to_odometry(world.robot, stamp, self.frame_id,
+                                                     self.robot_frame, self.last_omega))
+        agents = [(name, world.human[i], self.last_human_omega[i])
+                  for i, name in enumerate(self.human_ids)]
+        agents += [(name, world.peripheral[i], 0.0) for i, name in enumerate(self.peripheral_ids)]
+        for name, state, omega in agents:
+            pose_pub, twist_pub, odom_pub, _ = self.agent_pubs[name]
+            body = f'{name}/base_link'
+            pose_pub.publish(conv.state_to_pose(state, stamp, self.frame_id))
+            twist_pub.publish(conv.state_to_twist(state, stamp, body))
+            odom_pub.publish(conv.state_to_odometry(state, stamp, self.frame_id, body, omega))
+
+    def episode_metrics(self) -> dict[str, Any]:
+        """Return the metrics of the episode so far, in the ``episode --json`` schema."""
+        from legible_nav.cli import json_ready
+        from legible_nav.metrics import episode_metrics, timing_stats
+
+        diag = self.planner_diag or {}
+        method = self.method_label or diag.get('method') or 'unknown'
+        metrics = episode_metrics(self.world.result(method))
+
+        def number(key: str) -> float | None:
+            text = diag.get(key, '')
+            return float(text) if text not in ('', 'None') else None
+
+        if diag:
+            metrics['planning_ms'] = {'median': number('planning_ms_median'),
+                                      'p95': number('planning_ms_p95'),
+                                      'max': number('planning_ms_max')}
+            fallbacks = int(number('fallback_steps') or 0)
+            last = number('last_stamp_ns')
+            # The planner also answered the final state, which no step used.
+            if last is not None and int(last) >= self._stamp_ns() and \
+                    diag.get('mode', '').startswith('fallback'):
+                fallbacks -= 1
+            metrics['fallback_steps'] = fallbacks
+        else:
+            # No planner diagnostics: command round-trip times, fallbacks unknown.
+            metrics['planning_ms'] = timing_stats(self.latencies_ms)
+            metrics['fallback_steps'] = None
+        return json_ready(metrics)
+
+    def _finish(self) -> None:
+        self._set_phase('done')
+        self.metrics = self.episode_metrics()
+        text = json.dumps(self.metrics)
+        m = self.metrics
+        self.get_logger().info(
+            f"episode done after {m['steps']} steps: MinDist {m['min_dist']:.3f} m, robot "
+            f"PI {m['robot']['pi']:.2f} D2G {m['robot']['d2g']:.2f} m, fallbacks "
+            f"{m['fallback_steps']}")
+        self.get_logger().info(f'metrics {text}')
+        self.metrics_pub.publish(String(data=text))
+        if self.metrics_file:
+            path = Path(self.metrics_file)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text + '\n')
+            self.get_logger().info(f'metrics written to {path}')
+        if self.exit_when_done:
+            # Linger briefly so the latched metrics and the last messages reach everyone.
+            self.create_timer(0.5, self._exit, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _exit(self) -> None:
+        self.exit_code = 0
+        raise SystemExit(0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point ``simulator``."""
+    from legible_nav.nodes.common import run_node
+    return run_node(SimulatorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

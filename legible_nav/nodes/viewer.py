@@ -1,0 +1,374 @@
+"""
+ROS 2 node ``viewer``: a live top-down view with keyboard driving of a human.
+
+It draws the robot and every human with their collision discs, trails and goals, the robot's
+plan (``plan``), the planner's predictions of the humans (``<id>/predicted_path``) and a
+status line (the planner's status marker, the keyboard command, the episode metrics when
+``episode/metrics`` arrives). Keys drive the human ``teleop_human``: they publish
+geometry_msgs/Twist on ``<teleop_human>/cmd_vel``, one message per key press, as
+teleop_twist_keyboard does (the simulator holds the last command):
+up/w faster, down/s slower, left/a turn left, right/d turn right, space/x stop.
+
+With a display the view is a matplotlib window, whose events are pumped from a ROS timer
+(so the node spins in the main thread like every other node). Headless (``headless: true``,
+no display, or ``MPLBACKEND=Agg``) it renders offscreen and writes PNG frames to
+``frames_dir``, for tests and for making a video.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import os
+from pathlib import Path
+import threading
+from typing import Any
+
+from geometry_msgs.msg import PoseStamped, Twist
+from legible_nav.nodes import conversions as conv
+from legible_nav.nodes.node_tools import declare, quiet_after_shutdown
+from nav_msgs.msg import Odometry, Path as PathMsg
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+NODE_NAME = 'viewer'
+NON_INTERACTIVE = ('agg', 'cairo', 'pdf', 'pgf', 'ps', 'svg', 'template')
+TRAIL_LENGTH = 2000
+KEY_HELP = 'keys: w/s or up/down speed, a/d or left/right turn, space stop'
+
+
+def display_available() -> bool:
+    """Tell whether a window can be opened (an X11 or Wayland display is set)."""
+    return bool(os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY'))
+
+
+class ViewerNode(Node):
+    """The viewer node; raises ValueError at construction on a bad parameter."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.human_ids = list(declare(self, 'humans', ['human'], 'ids of the humans to draw',
+                                      read_only=True) or [])
+        self.teleop_human = declare(self, 'teleop_human', 'human', 'the human the keys drive '
+                                    "(<id>/cmd_vel); '' = no keyboard driving",
+                                    read_only=True)
+        self.frame_id = declare(self, 'frame_id', 'odom', 'world frame', read_only=True)
+        headless = declare(self, 'headless', False, 'render offscreen (frames to frames_dir)',
+                           read_only=True)
+        self.frames_dir = declare(self, 'frames_dir', '', "write PNG frames here ('' = no)",
+                                  read_only=True)
+        self.frame_rate = declare(self, 'frame_rate', 10.0, 'redraws per second', low=0.1,
+                                  high=60.0, read_only=True)
+        self.max_frames = declare(self, 'max_frames', 0, 'frames to write; 0 = unlimited',
+                                  low=0, high=10**7, read_only=True)
+        self.exit_after_frames = declare(self, 'exit_after_frames', False, 'exit once '
+                                         'max_frames frames are written', read_only=True)
+        view = declare(self, 'view', [0.0, 0.0, 0.0, 0.0], 'shown area [xmin, xmax, ymin, '
+                       'ymax] (m); all zero = fit the agents and goals', read_only=True)
+        self.agent_radius = declare(self, 'agent_radius', 0.5, 'radius of each drawn disc (m)'
+                                    ' = half the collision radius', low=0.0, high=10.0)
+        self.speed_step = declare(self, 'speed_step', 0.1, 'speed change per key (m/s)',
+                                  low=0.0, high=5.0)
+        self.turn_step = declare(self, 'turn_step', 0.2, 'turn-rate change per key (rad/s)',
+                                 low=0.0, high=5.0)
+        self.max_speed = declare(self, 'max_speed', 1.5, 'keyboard speed limit (m/s)',
+                                 low=0.0, high=10.0)
+        self.max_turn = declare(self, 'max_turn', 1.0, 'keyboard turn-rate limit (rad/s)',
+                                low=0.0, high=10.0)
+        if len(view) != 4 or (any(view) and not (view[0] < view[1] and view[2] < view[3])):
+            raise ValueError(f'parameter view = {list(view)} must be [xmin, xmax, ymin, ymax] '
+                             f'with xmin < xmax and ymin < ymax (or all zero)')
+        self.view = list(view) if any(view) else None
+
+        import matplotlib
+        if headless or not display_available():
+            if not headless:
+                self.get_logger().warning('no display (DISPLAY / WAYLAND_DISPLAY): rendering '
+                                          'headless')
+            matplotlib.use('Agg')
+        self.headless = matplotlib.get_backend().lower() in NON_INTERACTIVE
+        if self.headless and not self.frames_dir:
+            self.get_logger().warning('headless without frames_dir: nothing will be shown')
+        if self.frames_dir:
+            Path(self.frames_dir).mkdir(parents=True, exist_ok=True)
+
+        self.lock = threading.Lock()
+        self.robot: np.ndarray | None = None
+        self.robot_goal: np.ndarray | None = None
+        self.humans: dict[str, np.ndarray] = {}
+        self.human_goals: dict[str, np.ndarray] = {}
+        self.plan: np.ndarray | None = None
+        self.predictions: dict[str, np.ndarray] = {}
+        self.trails = {name: collections.deque(maxlen=TRAIL_LENGTH)
+                       for name in ['robot'] + self.human_ids}
+        self.status = 'waiting for the planner'
+        self.metrics_text = ''
+        self.command = (0.0, 0.0)
+        self.frames_written = 0
+        self.exit_code: int | None = None
+        self._closed = False
+
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+        self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, latched)
+        self.create_subscription(PathMsg, 'plan', self._on_plan, 10)
+        self.create_subscription(MarkerArray, 'markers', self._on_markers, 10)
+        self.create_subscription(String, 'episode/metrics', self._on_metrics, latched)
+        for name in self.human_ids:
+            self.create_subscription(PoseStamped, f'{name}/pose',
+                                     lambda m, n=name: self._on_human(n, m),
+                                     qos_profile_sensor_data)
+            self.create_subscription(PoseStamped, f'{name}/goal_pose',
+                                     lambda m, n=name: self._on_human_goal(n, m), latched)
+            self.create_subscription(PathMsg, f'{name}/predicted_path',
+                                     lambda m, n=name: self._on_prediction(n, m), 10)
+        self.teleop_pub = self.create_publisher(Twist, f'{self.teleop_human}/cmd_vel', 10) \
+            if self.teleop_human else None
+
+        self._build_figure()
+        self.create_timer(1.0 / self.frame_rate, self._on_frame)
+        self.get_logger().info(
+            f"{'headless' if self.headless else 'window'}"
+            f"{f', frames to {self.frames_dir}' if self.frames_dir else ''}; humans "
+            f"{self.human_ids}; keys drive {self.teleop_human or 'nobody'}")
+
+    # ------------------------------------------------------------ inputs
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            state = conv.odometry_to_state(msg, self.frame_id)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'odom: {err}', throttle_duration_sec=5.0)
+            return
+        with self.lock:
+            self.robot = state
+            self.trails['robot'].append(state[:2].copy())
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        try:
+            with self.lock:
+                self.robot_goal = conv.goal_from_pose(msg, self.frame_id)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'goal_pose: {err}', throttle_duration_sec=5.0)
+
+    def _on_human(self, name: str, msg: PoseStamped) -> None:
+        try:
+            state = conv.pose_twist_to_state(msg, None, self.frame_id)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'{name}/pose: {err}', throttle_duration_sec=5.0)
+            return
+        with self.lock:
+            self.humans[name] = state
+            self.trails[name].append(state[:2].copy())
+
+    def _on_human_goal(self, name: str, msg: PoseStamped) -> None:
+        try:
+            with self.lock:
+                self.human_goals[name] = conv.goal_from_pose(msg, self.frame_id)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'{name}/goal_pose: {err}', throttle_duration_sec=5.0)
+
+    def _on_plan(self, msg: PathMsg) -> None:
+        try:
+            with self.lock:
+                self.plan = conv.path_to_xy_yaw(msg)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'plan: {err}', throttle_duration_sec=5.0)
+
+    def _on_prediction(self, name: str, msg: PathMsg) -> None:
+        try:
+            with self.lock:
+                self.predictions[name] = conv.path_to_xy_yaw(msg)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'{name}/predicted_path: {err}',
+                                      throttle_duration_sec=5.0)
+
+    def _on_markers(self, msg: MarkerArray) -> None:
+        for marker in msg.markers:
+            if marker.ns == 'status' and marker.text:
+                with self.lock:
+                    self.status = marker.text
+
+    def _on_metrics(self, msg: String) -> None:
+        try:
+            m = json.loads(msg.data)
+            text = (f"episode done: MinDist {m['min_dist']:.3f} m, robot D2G "
+                    f"{m['robot']['d2g']:.2f} m, human D2G {m['human']['d2g']:.2f} m")
+        except (ValueError, KeyError, TypeError) as err:
+            text = f'episode metrics unreadable: {err}'
+        with self.lock:
+            self.metrics_text = text
+
+    # ------------------------------------------------------------ keyboard
+    def on_key(self, key: str | None) -> None:
+        """Change the keyboard command and publish it (one Twist per key press)."""
+        if self.teleop_pub is None or key is None:
+            return
+        v, w = self.command
+        key = key.lower()
+        if key in ('up', 'w'):
+            v += self.speed_step
+        elif key in ('down', 's'):
+            v -= self.speed_step
+        elif key in ('left', 'a'):
+            w += self.turn_step
+        elif key in ('right', 'd'):
+            w -= self.turn_step
+        elif key in (' ', 'space', 'x'):
+            v, w = 0.0, 0.0
+        else:
+            return
+        v = min(max(v, 0.0), self.max_speed)
+        w = min(max(w, -self.max_turn), self.max_turn)
+        self.command = (round(v, 6), round(w, 6))
+        self.teleop_pub.publish(conv.command_message(self.command[0], self.command[1], False))
+
+    # ------------------------------------------------------------ drawing
+    def _build_figure(self) -> None:
+        import matplotlib
+        if not self.headless:
+            # Free the keys we drive with from matplotlib's navigation shortcuts.
+            for name in list(matplotlib.rcParams):
+                if name.startswith('keymap.') and name != 'keymap.quit':
+                    matplotlib.rcParams[name] = []
+        import matplotlib.pyplot as plt
+        from matplotlib.patches import Circle
+
+        self.plt = plt
+        self.fig, self.ax = plt.subplots(figsize=(8, 4.5), dpi=100)
+        ax = self.ax
+        ax.set_aspect('equal')
+        ax.grid(True, alpha=0.3)
+        ax.set_xlabel(f'x (m, {self.frame_id})')
+        ax.set_ylabel('y (m)')
+        robot_c, human_c = conv.ROBOT_COLOR, conv.HUMAN_COLOR
+        self.robot_disc = Circle((0, 0), self.agent_radius, color=robot_c, alpha=0.5,
+                                 visible=False)
+        ax.add_patch(self.robot_disc)
+        self.robot_heading, = ax.plot([], [], '-', color=robot_c, lw=2)
+        self.robot_trail, = ax.plot([], [], '-', color=robot_c, lw=1, alpha=0.6)
+        self.robot_goal_art, = ax.plot([], [], '*', ms=14, color=robot_c)
+        self.plan_art, = ax.plot([], [], '.-', color=robot_c, ms=3, lw=1, label='robot plan')
+        self.human_arts = {}
+        for name in self.human_ids:
+            disc = Circle((0, 0), self.agent_radius, color=human_c, alpha=0.5, visible=False)
+            ax.add_patch(disc)
+            self.human_arts[name] = {
+                'disc': disc, 'heading': ax.plot([], [], '-', color=human_c, lw=2)[0],
+                'trail': ax.plot([], [], '-', color=human_c, lw=1, alpha=0.6)[0],
+                'goal': ax.plot([], [], '*', ms=14, color=human_c)[0],
+                'prediction': ax.plot([], [], '.--', color=human_c, ms=3, lw=1)[0]}
+        self.status_art = ax.text(0.01, 0.99, '', transform=ax.transAxes, va='top',
+                                  family='monospace', fontsize=8)
+        self.fig.tight_layout()
+        if not self.headless:
+            self.fig.canvas.mpl_connect('key_press_event', lambda e: self.on_key(e.key))
+            self.fig.canvas.mpl_connect('close_event', lambda _e: self._on_close())
+            self.fig.canvas.manager.set_window_title('legible_nav viewer')
+            plt.show(block=False)
+
+    def _limits(self) -> list[float]:
+        if self.view:
+            return self.view
+        pts = [p for p in [self.robot, self.robot_goal, *self.humans.values(),
+                           *self.human_goals.values()] if p is not None]
+        if not pts:
+            return [-1.0, 11.0, -3.0, 3.0]
+        xy = np.array([p[:2] for p in pts])
+        lo, hi = xy.min(axis=0) - 1.5, xy.max(axis=0) + 1.5
+        # 16:9-ish, never smaller than 6 m x 4 m
+        cx, cy = (lo + hi) / 2
+        w = max(hi[0] - lo[0], 6.0, (hi[1] - lo[1]) * 16 / 9)
+        h = max(hi[1] - lo[1], 4.0, w * 9 / 16)
+        return [cx - w / 2, cx + w / 2, cy - h / 2, cy + h / 2]
+
+    @staticmethod
+    def _heading_line(state: np.ndarray, length: float) -> tuple[list, list]:
+        return ([state[0], state[0] + length * math.cos(state[2])],
+                [state[1], state[1] + length * math.sin(state[2])])
+
+    def render(self) -> None:
+        """Update every artist from the latest messages."""
+        with self.lock:
+            robot, goal = self.robot, self.robot_goal
+            humans, goals = dict(self.humans), dict(self.human_goals)
+            plan, preds = self.plan, dict(self.predictions)
+            trails = {k: np.array(v) for k, v in self.trails.items()}
+            status, metrics = self.status, self.metrics_text
+        r = self.agent_radius
+        if robot is not None:
+            self.robot_disc.center = (robot[0], robot[1])
+            self.robot_disc.set_visible(True)
+            self.robot_heading.set_data(*self._heading_line(robot, 1.5 * r))
+        if len(trails['robot']):
+            self.robot_trail.set_data(trails['robot'][:, 0], trails['robot'][:, 1])
+        if goal is not None:
+            self.robot_goal_art.set_data([goal[0]], [goal[1]])
+        if plan is not None and len(plan):
+            self.plan_art.set_data(plan[:, 0], plan[:, 1])
+        for name, arts in self.human_arts.items():
+            state = humans.get(name)
+            if state is not None:
+                arts['disc'].center = (state[0], state[1])
+                arts['disc'].set_visible(True)
+                arts['heading'].set_data(*self._heading_line(state, 1.5 * r))
+            if len(trails[name]):
+                arts['trail'].set_data(trails[name][:, 0], trails[name][:, 1])
+            if name in goals:
+                arts['goal'].set_data([goals[name][0]], [goals[name][1]])
+            if name in preds and len(preds[name]):
+                arts['prediction'].set_data(preds[name][:, 0], preds[name][:, 1])
+        lines = [f'planner: {status}']
+        if self.teleop_pub is not None:
+            lines.append(f'{self.teleop_human}: v {self.command[0]:.2f} m/s, omega '
+                         f'{self.command[1]:.2f} rad/s; {KEY_HELP}')
+        if metrics:
+            lines.append(metrics)
+        self.status_art.set_text('\n'.join(lines))
+        x0, x1, y0, y1 = self._limits()
+        self.ax.set_xlim(x0, x1)
+        self.ax.set_ylim(y0, y1)
+
+    @quiet_after_shutdown
+    def _on_frame(self) -> None:
+        if self._closed:
+            raise SystemExit(0)
+        self.render()
+        if not self.headless:
+            self.fig.canvas.draw_idle()
+            self.fig.canvas.flush_events()    # delivers key presses to on_key
+        if self.frames_dir and (self.max_frames == 0 or self.frames_written < self.max_frames):
+            path = Path(self.frames_dir) / f'frame_{self.frames_written:05d}.png'
+            self.fig.savefig(path)
+            self.frames_written += 1
+        if self.exit_after_frames and self.max_frames and \
+                self.frames_written >= self.max_frames:
+            self.get_logger().info(f'{self.frames_written} frames written: exiting')
+            self.exit_code = 0
+            raise SystemExit(0)
+
+    def _on_close(self) -> None:
+        self.get_logger().info('window closed: exiting')
+        self._closed = True
+
+    def destroy_node(self) -> None:
+        """Close the figure with the node."""
+        try:
+            self.plt.close(self.fig)
+        except Exception:  # noqa: B902 - the GUI may already be gone
+            pass
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point ``viewer``."""
+    from legible_nav.nodes.common import run_node
+    return run_node(ViewerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,166 @@
+# Shared bash for scripts/run_episode.sh and scripts/hitl.sh (source it; not executable).
+#
+# - ln_python: the venv's python ($LEGIBLE_NAV_VENV/bin, else the repository's .venv, else
+#   python3 on PATH);
+# - ln_node_command NAME: how to start executable NAME: `ros2 run legible_nav NAME` when
+#   ros2 is on PATH, else the installed lib/legible_nav/NAME found through the ament index
+#   (AMENT_PREFIX_PATH, as `ros2 run` does), else `python -m legible_nav.nodes.NAME`;
+# - ln_ros_defaults: DDS traffic stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
+#   in a domain of its own, unless the user set ROS_DOMAIN_ID / the discovery range;
+# - ln_start NAME LOG CMD...: start a child in the background and remember it;
+#   ln_stop_all: stop every child (SIGINT, then SIGTERM, then SIGKILL), last started first
+#   except that the recorder goes last, so it records everything the others sent;
+#   ln_install_traps: run ln_stop_all on any exit, Ctrl-C or SIGTERM.
+
+ln_repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ln_config="$ln_repo/config"
+LN_STOP_TIMEOUT="${LN_STOP_TIMEOUT:-10}"   # s to wait after SIGINT, then after SIGTERM
+
+ln_log() { echo "[$(basename "$0")] $*" >&2; }
+
+ln_python() {
+  if [ -n "${LEGIBLE_NAV_VENV:-}" ] && [ -x "$LEGIBLE_NAV_VENV/bin/python" ]; then
+    echo "$LEGIBLE_NAV_VENV/bin/python"
+  elif [ -x "$ln_repo/.venv/bin/python" ]; then
+    echo "$ln_repo/.venv/bin/python"
+  elif command -v python3 >/dev/null 2>&1; then
+    command -v python3
+  else
+    ln_log "no python: set LEGIBLE_NAV_VENV or run scripts/setup_venv.sh"
+    return 1
+  fi
+}
+
+ln_py="$(ln_python)" || exit 1
+# The venv's bin first, so the installed executables' interpreter and colcon's find it.
+ln_bindir="$(dirname "$ln_py")"
+case ":$PATH:" in *":$ln_bindir:"*) ;; *) export PATH="$ln_bindir:$PATH" ;; esac
+# From a source checkout (not an installed package) python must find legible_nav here.
+if [ -d "$ln_repo/legible_nav" ] && ! "$ln_py" -c 'import legible_nav' >/dev/null 2>&1; then
+  export PYTHONPATH="$ln_repo${PYTHONPATH:+:$PYTHONPATH}"
+fi
+
+# The install prefix of legible_nav in the ament index, or nothing.
+ln_package_prefix() {
+  [ -n "${AMENT_PREFIX_PATH:-}" ] || return 1
+  "$ln_py" - <<'EOF' 2>/dev/null
+from ament_index_python.packages import get_package_prefix
+print(get_package_prefix('legible_nav'))
+EOF
+}
+
+# Print the command (one word per line) that starts executable $1.
+ln_node_command() {
+  local name="$1" prefix
+  if [ -z "${LN_FORCE_MODULE:-}" ] && command -v ros2 >/dev/null 2>&1; then
+    printf '%s\n' ros2 run legible_nav "$name"
+  elif [ -z "${LN_FORCE_MODULE:-}" ] && prefix="$(ln_package_prefix)" && \
+       [ -x "$prefix/lib/legible_nav/$name" ]; then
+    printf '%s\n' "$prefix/lib/legible_nav/$name"
+  else
+    printf '%s\n' "$ln_py" -m "legible_nav.nodes.$name"
+  fi
+}
+
+ln_ros_defaults() {
+  export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+  if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+    # A domain of its own: 1..101 (0 is everyone's default), from the PID.
+    export ROS_DOMAIN_ID=$(( $$ % 101 + 1 ))
+  fi
+  ln_log "ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
+}
+
+ln_names=()
+ln_pids=()
+ln_bag=""     # the recording's directory, reported on exit
+
+# ln_start NAME LOGFILE COMMAND...: start a node in the background, output to LOGFILE.
+ln_start() {
+  local name="$1" log="$2"
+  shift 2
+  "$@" >"$log" 2>&1 &
+  ln_names+=("$name")
+  ln_pids+=("$!")
+  ln_log "started $name (pid $!): $* (log: $log)"
+}
+
+ln_pid_of() {
+  local i
+  for i in "${!ln_names[@]}"; do
+    if [ "${ln_names[$i]}" = "$1" ]; then echo "${ln_pids[$i]}"; return 0; fi
+  done
+  return 1
+}
+
+# Wait up to $2 seconds for pid $1 to end.
+ln_wait_gone() {
+  local pid="$1" deadline=$(( SECONDS + $2 ))
+  while kill -0 "$pid" 2>/dev/null; do
+    [ "$SECONDS" -ge "$deadline" ] && return 1
+    sleep 0.1
+  done
+  return 0
+}
+
+# Stop one child: SIGINT, then SIGTERM, then SIGKILL, each after LN_STOP_TIMEOUT s.
+# (Every status is caught: callers run under `set -e`, and a node's exit status must not
+# cut the cleanup of the others short.)
+ln_stop() {
+  local name="$1" pid status=0
+  pid="$(ln_pid_of "$name")" || return 0
+  if kill -0 "$pid" 2>/dev/null; then
+    kill -INT "$pid" 2>/dev/null || true
+    if ! ln_wait_gone "$pid" "$LN_STOP_TIMEOUT"; then
+      ln_log "$name (pid $pid) ignored SIGINT: SIGTERM"
+      kill -TERM "$pid" 2>/dev/null || true
+      if ! ln_wait_gone "$pid" "$LN_STOP_TIMEOUT"; then
+        ln_log "$name (pid $pid) ignored SIGTERM: SIGKILL"
+        kill -KILL "$pid" 2>/dev/null || true
+      fi
+    fi
+  fi
+  wait "$pid" 2>/dev/null || status=$?
+  # 127: reaped already (its status was reported then).
+  if [ "$status" != 0 ] && [ "$status" != 127 ]; then
+    ln_log "$name exited with status $status"
+  fi
+  return 0
+}
+
+ln_stop_all() {
+  local i
+  for (( i=${#ln_names[@]}-1; i>=0; i-- )); do
+    [ "${ln_names[$i]}" = recorder ] || ln_stop "${ln_names[$i]}"
+  done
+  ln_stop recorder
+}
+
+ln_stopping=0
+ln_interrupted=0
+ln_on_exit() {
+  local status=$?
+  [ "$ln_stopping" = 1 ] && return
+  ln_stopping=1
+  set +e      # clean up everything, whatever fails
+  trap - INT TERM
+  if [ "$ln_interrupted" = 1 ]; then
+    # Ctrl-C in a terminal reached every node too: give them a moment to end on their own
+    # (a second SIGINT while Python shuts down would kill it with a traceback).
+    local i
+    for i in "${!ln_pids[@]}"; do ln_wait_gone "${ln_pids[$i]}" 3 || break; done
+  fi
+  ln_stop_all
+  if [ -n "${ln_bag:-}" ] && [ -f "$ln_bag/metadata.yaml" ]; then
+    ln_log "closed bag: $ln_bag"
+  elif [ -n "${ln_bag:-}" ] && [ -e "$ln_bag" ]; then
+    ln_log "the bag $ln_bag was not closed (python -m legible_nav.bags recover $ln_bag)"
+  fi
+  return $status
+}
+
+ln_install_traps() {
+  trap ln_on_exit EXIT
+  trap 'ln_interrupted=1; ln_log "interrupted: stopping every node"; exit 130' INT
+  trap 'ln_log "terminated: stopping every node"; exit 143' TERM
+}

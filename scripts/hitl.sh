@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# A human-in-the-loop session over ROS 2: simulator (teleoperated human, real time) +
+# planner + recorder + viewer. Drive the human with the keys in the viewer window
+# (w/s or up/down: speed, a/d or left/right: turn, space: stop), or with
+# teleop_twist_keyboard remapped to human/cmd_vel. Ctrl-C (or closing the viewer) stops
+# every node and leaves a closed bag.
+#
+# Usage: scripts/hitl.sh [--out DIR] [--scenario SPEC | --scenario-file FILE]
+#                        [--method METHOD] [--duration S]
+#   --out        output directory (default runs/hitl_<time>): bag/, logs/, frames/ when
+#                there is no display (the viewer then writes PNG frames instead)
+#   --scenario   head-on:K (default head-on:0) or a scenario file (one human)
+#   --duration   end the episode after S seconds (default 0: run until Ctrl-C)
+# Environment: ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE (default: a domain of its own,
+# LOCALHOST; set them to reach RViz or teleop_twist_keyboard), LEGIBLE_NAV_VENV.
+set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
+
+scenario=head-on:0
+method=ours
+duration=0.0
+out=""
+usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --out) out="$2"; shift 2 ;;
+    --scenario|--scenario-file) scenario="$2"; shift 2 ;;
+    --method) method="$2"; shift 2 ;;
+    --duration) duration="$2"; shift 2 ;;
+    -h|--help) usage; exit 0 ;;
+    *) ln_log "unknown argument $1"; usage >&2; exit 2 ;;
+  esac
+done
+case "$duration" in *.*) ;; *) duration="$duration.0" ;; esac
+case "$scenario" in
+  head-on:*) ;;
+  *) [ -f "$scenario" ] || { ln_log "no scenario file $scenario"; exit 2; }
+     scenario="$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")" ;;
+esac
+out="${out:-runs/hitl_$(date -u +%Y%m%dT%H%M%SZ)}"
+mkdir -p "$out/logs"
+out="$(cd "$out" && pwd)"
+bag="$out/bag"
+ln_bag="$bag"
+if [ -e "$bag" ]; then
+  ln_log "$bag exists already: choose another --out"
+  exit 2
+fi
+viewer_args=()
+if [ -z "${DISPLAY:-}${WAYLAND_DISPLAY:-}" ] || [ "${MPLBACKEND:-}" = Agg ]; then
+  viewer_args=(-p headless:=true -p frames_dir:="$out/frames")
+  ln_log "no display: the viewer writes frames to $out/frames (no keyboard driving)"
+fi
+
+ln_ros_defaults
+ln_install_traps
+mapfile -t recorder < <(ln_node_command recorder)
+mapfile -t planner < <(ln_node_command planner)
+mapfile -t simulator < <(ln_node_command simulator)
+mapfile -t viewer < <(ln_node_command viewer)
+
+ln_start recorder "$out/logs/recorder.log" "${recorder[@]}" --ros-args -p output:="$bag" \
+  -p "topics:=[odom, goal_pose, cmd_vel, plan, markers, /diagnostics, human/pose, human/twist, human/odom, human/goal_pose, human/cmd_vel, human/predicted_path, episode/metrics]"
+ln_start planner "$out/logs/planner.log" "${planner[@]}" --ros-args \
+  --params-file "$ln_config/planner.yaml" -p method:="$method"
+ln_start simulator "$out/logs/simulator.log" "${simulator[@]}" --ros-args \
+  --params-file "$ln_config/simulator.yaml" -p mode:=realtime -p human_mode:=teleop \
+  -p scenario:="$scenario" -p duration:="$duration" -p metrics_file:="$out/metrics.json"
+ln_start viewer "$out/logs/viewer.log" "${viewer[@]}" --ros-args "${viewer_args[@]}"
+ln_log "running; Ctrl-C to stop. Bag: $bag"
+
+# Until Ctrl-C / SIGTERM (the traps stop everything), or until a node exits by itself
+# (the viewer window closed, or a node failed).
+while :; do
+  for name in recorder planner simulator viewer; do
+    if ! kill -0 "$(ln_pid_of "$name")" 2>/dev/null; then
+      ln_log "$name exited; stopping the others (log: $out/logs/$name.log)"
+      ln_stop_all
+      [ -f "$bag/metadata.yaml" ] && echo "bag: $bag"
+      exit 0
+    fi
+  done
+  sleep 0.2
+done

@@ -1,0 +1,158 @@
+"""The simulator node as a separate process: teleop, the lockstep protocol, bad parameters."""
+
+import dataclasses
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+class Recorder:
+    """Collects decoded states per topic in the test node."""
+
+    def __init__(self, ros, topics) -> None:
+        from nav_msgs.msg import Odometry
+
+        self.lock = threading.Lock()
+        self.states: dict[str, list[tuple[int, np.ndarray, float]]] = {t: [] for t in topics}
+        for topic in topics:
+            ros.node.create_subscription(Odometry, topic,
+                                         lambda m, t=topic: self._on(t, m), 50)
+
+    def _on(self, topic, msg) -> None:
+        from legible_nav.nodes import conversions as conv
+        with self.lock:
+            self.states[topic].append((conv.stamp_to_ns(msg.header.stamp),
+                                       conv.odometry_to_state(msg, 'odom'),
+                                       msg.twist.twist.angular.z))
+
+    def get(self, topic):
+        with self.lock:
+            return list(self.states[topic])
+
+
+def test_teleop_human_follows_the_last_twist_it_was_sent(start_node, ros_node):
+    from geometry_msgs.msg import Twist
+
+    sim = start_node('simulator', '-p', 'mode:=realtime', '-p', 'human_mode:=teleop',
+                     '-p', 'duration:=0.0')
+    rec = Recorder(ros_node, ['human/odom', 'odom'])
+    pub = ros_node.node.create_publisher(Twist, 'human/cmd_vel', 10)
+    ros_node.wait_for(lambda: pub.get_subscription_count() > 0 and rec.get('human/odom'), 30,
+                      f'the simulator:\n{sim.output()}')
+    start = rec.get('human/odom')[-1][1]
+    cmd = Twist()
+    cmd.linear.x, cmd.angular.z = 0.8, 0.3
+    pub.publish(cmd)                      # one message, as teleop_twist_keyboard sends it
+    ros_node.wait_for(lambda: sum(abs(s[3] - 0.8) < 1e-12 for _, s, _ in
+                                  rec.get('human/odom')) >= 5, 10, 'the human at 0.8 m/s')
+    states = [s for _, s, _ in rec.get('human/odom')]
+    speeds = [s[3] for s in states]
+    # From rest at the acceleration limit: 0.15 m/s more per 0.1 s step, never more.
+    assert max(np.diff(speeds)) <= 1.5 * 0.1 + 1e-12
+    assert 0.15 - 1e-12 <= max(np.diff(speeds))
+    yaws = np.unwrap([s[2] for s in states])
+    turning = np.diff(yaws)[-4:]
+    assert np.allclose(turning, 0.3 * 0.1, atol=1e-9), turning
+    assert rec.get('human/odom')[-1][2] == pytest.approx(0.3)
+    # The robot got no cmd_vel: it stays where it started.
+    robot = [s for _, s, _ in rec.get('odom')]
+    assert np.allclose(robot[-1], robot[0]) and robot[-1][3] == 0.0
+    assert yaws[0] == pytest.approx(start[2])
+
+    stop = Twist()                          # held too: the human slows to a stop and stays
+    pub.publish(stop)
+    ros_node.wait_for(lambda: sum(s[3] == 0.0 for _, s, _ in rec.get('human/odom')[-3:]) == 3,
+                      10, 'the human stopped')
+    last = [s for _, s, _ in rec.get('human/odom')[-3:]]
+    assert last[0][2] == last[-1][2] and np.allclose(last[0][:2], last[-1][:2])
+    assert sim.running
+
+
+def test_lockstep_steps_once_per_matching_stamped_command(start_node, ros_node, tmp_path):
+    from geometry_msgs.msg import TwistStamped
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from legible_nav.metrics import episode_metrics
+    from legible_nav.nodes import conversions as conv
+    from legible_nav.scenarios import AgentSpec, parse_scenario
+    from legible_nav.simulation import World
+
+    metrics_file = tmp_path / 'metrics.json'
+    sim = start_node('simulator', '-p', 'mode:=lockstep', '-p', 'cmd_vel_stamped:=true',
+                     '-p', 'human_mode:=constant_velocity', '-p', 'duration:=0.5',
+                     '-p', 'human_starts:=[10.0, 0.0, 3.14159, 1.0]',
+                     '-p', 'lockstep_timeout:=0.5', '-p', 'start_delay:=0.2',
+                     '-p', 'exit_when_done:=true', '-p', 'method:=scripted',
+                     '-p', 'diagnostics_timeout:=0.0', '-p', f'metrics_file:={metrics_file}')
+    node = ros_node.node
+    rec = Recorder(ros_node, ['odom', 'human/odom'])
+    clock: list[int] = []
+    node.create_subscription(Clock, '/clock', lambda m: clock.append(conv.stamp_to_ns(m.clock)),
+                             50)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    published: list[str] = []
+    node.create_subscription(String, 'episode/metrics', lambda m: published.append(m.data),
+                             latched)
+    cmd_pub = node.create_publisher(TwistStamped, 'cmd_vel', 10)
+
+    def answer(stamp_ns: int) -> None:
+        cmd_pub.publish(conv.command_message(0.5, 0.1, True, conv.ns_to_stamp(stamp_ns)))
+
+    ros_node.wait_for(lambda: rec.get('odom'), 30, f'the first state:\n{sim.output()}')
+    # A command for another state is ignored, and an unanswered state is sent again.
+    answer(123)
+    ros_node.wait_for(lambda: len(rec.get('odom')) >= 2, 5, 'the state re-sent')
+    assert [s for s, _, _ in rec.get('odom')] == [0, 0]
+    served: set[int] = set()
+    while sim.running or len(served) < 6:
+        for stamp, _, _ in rec.get('odom'):
+            if stamp not in served:
+                served.add(stamp)
+                answer(stamp)
+        if not sim.running:
+            break
+        time.sleep(0.01)
+    assert sim.wait(15) == 0, sim.output()
+    stamps = sorted({s for s, _, _ in rec.get('odom')})
+    assert stamps == [k * 100_000_000 for k in range(6)]
+    assert sorted(set(clock)) == stamps
+
+    # The same steps in process: the states over the wire are the World's, bit for bit.
+    scenario = parse_scenario('head-on:0')
+    human = AgentSpec.make([10.0, 0.0, 3.14159, 1.0], scenario.humans[0].goal)
+    world = World(dataclasses.replace(scenario, humans=(human,), duration=0.5),
+                  'constant_velocity', seed=0)
+    while not world.done:
+        u = world.velocity_command_control(0.5, 0.1, world.robot[3])
+        world.advance(u, world.human_controls())
+    first = {}
+    for stamp, state, _ in rec.get('odom'):
+        first.setdefault(stamp, state)
+    assert np.array_equal(np.array([first[s] for s in stamps]), world.result('x').robot_states)
+    metrics = json.loads(metrics_file.read_text())
+    expected = json.loads(json.dumps(episode_metrics(world.result('scripted'))))
+    for key in ('min_dist', 'robot', 'human', 'steps', 'method', 'scenario', 'seed'):
+        assert metrics[key] == expected[key], key
+    assert metrics['fallback_steps'] is None        # no planner diagnostics to say
+    ros_node.wait_for(lambda: published, 5, 'metrics on episode/metrics')
+    assert json.loads(published[-1]) == metrics
+
+
+@pytest.mark.parametrize('args, expected', [
+    (['-p', 'human_mode:=dancing'], r"parameter human_mode = 'dancing': unknown mode"),
+    (['-p', 'mode:=lockstep', '-p', 'cmd_vel_stamped:=false'],
+     r'parameter mode = lockstep needs cmd_vel_stamped = true'),
+    (['-p', 'scenario:=head-on:500'], r"parameter scenario = 'head-on:500'"),
+])
+def test_simulator_exits_non_zero_naming_an_invalid_parameter(start_node, args, expected):
+    sim = start_node('simulator', *args)
+    assert sim.wait(30) == 2, sim.output()
+    sim.wait_for_output(expected, 1)

@@ -1,0 +1,91 @@
+"""The viewer: headless frames that show the agents, and keyboard driving of the human."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+ROBOT = [2.0, 0.0, 0.0, 0.5]
+HUMAN = [8.0, 0.0, math.pi, 0.5]
+
+
+def _pixels_near(image: np.ndarray, rgb, tol: float = 0.04) -> np.ndarray:
+    """(row, col) of the pixels within tol of an RGB colour."""
+    return np.argwhere(np.all(np.abs(image[:, :, :3] - np.asarray(rgb)) < tol, axis=2))
+
+
+def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp_path):
+    from geometry_msgs.msg import PoseStamped
+    from matplotlib.image import imread
+    from nav_msgs.msg import Odometry, Path as PathMsg
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from legible_nav.nodes import conversions as conv
+
+    frames = tmp_path / 'frames'
+    viewer = start_node('viewer', '-p', 'headless:=true', '-p', f'frames_dir:={frames}',
+                        '-p', 'view:=[-1.0, 11.0, -3.0, 3.0]', '-p', 'frame_rate:=10.0')
+    node = ros_node.node
+    odom = node.create_publisher(Odometry, 'odom', 10)
+    human = node.create_publisher(PoseStamped, 'human/pose', 10)
+    plan = node.create_publisher(PathMsg, 'plan', 10)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    goal = node.create_publisher(PoseStamped, 'goal_pose', latched)
+
+    def publish():
+        stamp = node.get_clock().now().to_msg()
+        odom.publish(conv.state_to_odometry(ROBOT, stamp, 'odom', 'base_link'))
+        human.publish(conv.state_to_pose(HUMAN, stamp, 'odom'))
+        line = np.array([[2.0 + 0.1 * k, 0.05 * k, 0.0, 0.5] for k in range(26)])
+        plan.publish(conv.states_to_path(line, stamp, 'odom'))
+
+    node.create_timer(0.1, publish)
+    ros_node.wait_for(lambda: odom.get_subscription_count() > 0, 30,
+                      f'the viewer:\n{viewer.output()}')
+    goal.publish(conv.goal_to_pose([10.0, 0.0, 0.0], node.get_clock().now().to_msg(), 'odom'))
+    time.sleep(1.5)              # a few frames after the data arrived
+    written = sorted(frames.glob('frame_*.png'))
+    assert len(written) >= 5, viewer.output()
+    image = imread(written[-2])  # the newest may still be being written
+    white = np.ones(3)
+    robot_disc = _pixels_near(image, 0.5 * np.array(conv.ROBOT_COLOR) + 0.5 * white)
+    human_disc = _pixels_near(image, 0.5 * np.array(conv.HUMAN_COLOR) + 0.5 * white)
+    assert len(robot_disc) > 300 and len(human_disc) > 300, (len(robot_disc), len(human_disc))
+    # The robot (x = 2 m) is drawn left of the human (x = 8 m), both on the centre line.
+    width = image.shape[1]
+    assert robot_disc[:, 1].mean() < 0.4 * width < 0.6 * width < human_disc[:, 1].mean()
+    assert abs(robot_disc[:, 0].mean() - human_disc[:, 0].mean()) < 5
+    assert len(_pixels_near(image, conv.ROBOT_COLOR)) > 50      # plan, heading, goal star
+    assert viewer.running
+
+
+def test_keys_drive_the_human_with_one_twist_per_press(ros_env, ros_node):
+    import rclpy
+    from geometry_msgs.msg import Twist
+    from rclpy.context import Context
+
+    from legible_nav.nodes.viewer import ViewerNode
+
+    received: list[tuple[float, float]] = []
+    ros_node.node.create_subscription(
+        Twist, 'human/cmd_vel', lambda m: received.append((m.linear.x, m.angular.z)), 10)
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
+               args=['--ros-args', '-p', 'headless:=true', '-p', 'speed_step:=0.25'])
+    viewer = ViewerNode(context=context)
+    try:
+        ros_node.wait_for(lambda: viewer.teleop_pub.get_subscription_count() > 0, 20,
+                          'the test subscription')
+        for key in ('up', 'up', 'w', 'left', 'd', 'd', 'q', ' '):
+            viewer.on_key(key)
+            time.sleep(0.05)
+        ros_node.wait_for(lambda: len(received) >= 7, 10, 'the key presses')
+    finally:
+        viewer.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert received == [(0.25, 0.0), (0.5, 0.0), (0.75, 0.0), (0.75, 0.2), (0.75, 0.0),
+                        (0.75, -0.2), (0.0, 0.0)]      # 'q' is not a driving key
