@@ -33,6 +33,7 @@ from legible_nav.planner import braking_control, inferred_goal
 from legible_nav.policies import make_robot_policy, ROBOT_METHODS
 from nav_msgs.msg import Odometry, Path
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -98,6 +99,53 @@ SAFETY_RANGES = {
 }
 SECTION_RANGES = {'': TOP_RANGES, 'ego': COST_RANGES, 'other': COST_RANGES,
                   'limits': LIMIT_RANGES, 'solver': SOLVER_RANGES, 'safety': SAFETY_RANGES}
+#: Node parameters (besides every core tunable) that may change while the node runs.
+RUNTIME_NODE_PARAMETERS = ('goal_tolerance', 'odom_timeout', 'human_timeout',
+                           'human_drop_timeout')
+
+
+def _core_value(name: str, value: Any) -> Any:
+    """Convert a ROS parameter value to what the core dataclass field wants."""
+    if name.rpartition('.')[2] == 'budget' and value is not None and value < 0:
+        return None
+    if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+        return tuple(float(v) for v in value)
+    return value
+
+
+def updated_core_parameters(current: PlannerParams,
+                            changes: dict[str, Any]) -> PlannerParams:
+    """
+    Return current with the ROS parameters in changes (``dt``, ``ego.markup``...) applied.
+
+    Raises ValueError naming the parameter when a name is not a core tunable or the
+    dataclasses refuse a value (their own range and cross-field checks, e.g. v_max > v_min).
+    """
+    top: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = collections.defaultdict(dict)
+    for name, value in changes.items():
+        section, _, field = name.rpartition('.')
+        holder = getattr(current, section, None) if section else current
+        if holder is None or not dataclasses.is_dataclass(holder) or \
+                field not in {f.name for f in dataclasses.fields(holder)} or \
+                (not section and dataclasses.is_dataclass(getattr(current, field))):
+            raise ValueError(f'parameter {name} is not a planner tunable')
+        low, high, _ = SECTION_RANGES.get(section, {}).get(field, (None, None, ''))
+        if low is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+            check_range(name, value, low, high)
+        (nested[section] if section else top)[field] = _core_value(name, value)
+    try:
+        for section, values in nested.items():
+            try:
+                top[section] = dataclasses.replace(getattr(current, section), **values)
+            except ValueError as err:
+                text = str(err)
+                for key in values:
+                    text = text.replace(f'parameter {key} ', f'parameter {section}.{key} ')
+                raise ValueError(text) from None
+        return dataclasses.replace(current, **top)
+    except TypeError as err:      # a wrong kind of value the descriptors let through
+        raise ValueError(f'parameters {sorted(changes)}: {err}') from None
 
 
 def declare_core_parameters(node: Node, preset: PlannerParams) -> PlannerParams:
@@ -219,6 +267,8 @@ class PlannerNode(Node):
         if not self.lockstep:
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
+        # Registered last: declaring the parameters above must not run it.
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         timing = 'lockstep' if self.lockstep else f'{self.rate_hz:g} Hz'
         cmd_kind = 'TwistStamped' if self.cmd_vel_stamped else 'Twist'
         self.get_logger().info(f'method {self.method}, humans {self.human_ids}, {timing}, '
@@ -297,6 +347,48 @@ class PlannerNode(Node):
             self.get_logger().info(f'method {self.method}: the IBR parameters do not apply')
             self.policy = make_robot_policy(self.method)
         self.agent_radius = 0.5 * self.core_params.ego.collision_radius
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """
+        Validate a run-time parameter change and apply it, or refuse it with the reason.
+
+        rclpy has checked read-only flags, types and the descriptor ranges already; this
+        checks the rest through the core dataclasses (open ends, cross-field rules) and
+        applies all changes or none. A new core parameter set starts a new Planner (its warm
+        start is dropped); rate_hz and the read-only parameters need a restart.
+        """
+        core: dict[str, Any] = {}
+        node_values = {name: getattr(self, name) for name in RUNTIME_NODE_PARAMETERS}
+        try:
+            for param in params:
+                if param.name == 'use_sim_time':
+                    continue          # rclpy's own parameter: rclpy applies it
+                if param.name in RUNTIME_NODE_PARAMETERS:
+                    node_values[param.name] = float(param.value)
+                elif param.name in ('rate_hz', 'humans', 'peripheral'):
+                    raise ValueError(f'parameter {param.name} cannot change while the node '
+                                     f'runs; restart the node with the new value')
+                else:
+                    core[param.name] = param.value
+            drop, stale = node_values['human_drop_timeout'], node_values['human_timeout']
+            if drop < stale:
+                raise ValueError(f'parameter human_drop_timeout = {drop} must be >= '
+                                 f'human_timeout = {stale}')
+            new_core = updated_core_parameters(self.core_params, core) if core else None
+        except ValueError as err:
+            self.get_logger().warning(f'parameter change refused: {err}')
+            return SetParametersResult(successful=False, reason=str(err))
+        for name, value in node_values.items():
+            setattr(self, name, value)
+        if new_core is not None:
+            self.core_params = new_core
+            self.agent_radius = 0.5 * new_core.ego.collision_radius
+            if self.method in ('ours', 'oc', 'vibr'):
+                from legible_nav.planner import Planner
+                self.policy = Planner(new_core, name='robot')
+        changed = ', '.join(f'{p.name} = {p.value!r}' for p in params)
+        self.get_logger().info(f'parameters set: {changed}')
+        return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ inputs
     def _now_ns(self) -> int:

@@ -12,8 +12,12 @@ time from the node clock (simulated time with ``use_sim_time``; 0 until the firs
 ``/clock``).
 
 SIGINT and SIGTERM close the bag (MCAP summary + ``metadata.yaml``); the node logs the bag
-path and per-topic message counts. A SIGKILL loses at most the last ``flush_period`` of
-messages; ``python -m legible_nav.bags recover DIR`` turns what is left into a closed bag.
+path and per-topic message counts. A SIGKILL (or a crash, or power loss) loses what came
+after the last flushed chunk: up to ``flush_period`` plus the 0.25 s flush check (measured:
+0.40-1.09 s of messages lost with the default 1 s), and leaves no ``metadata.yaml``;
+``python -m legible_nav bag recover DIR`` (or ``python -m legible_nav.bags recover DIR``)
+copies every complete message into a closed bag ``DIR_recovered`` with its
+``metadata.yaml`` (the killed directory is left as it was). See docs/reliability.md.
 
 Parameters: ``topics`` (string array; relative names resolve in the node's namespace and
 follow remaps), ``output`` (bag directory, default ``bags/run_<UTC time>``; an existing

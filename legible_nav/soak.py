@@ -1,0 +1,176 @@
+"""
+Soak-run helpers for ``scripts/soak.sh`` (no ROS: /proc and an MCAP reader only).
+
+- ``python -m legible_nav.soak sample PIDFILE CSV [--interval S]``: every S seconds append
+  ``time_s,name,pid,rss_kb`` for each live ``name pid`` line of PIDFILE (re-read each time,
+  so processes started later, e.g. one simulator per episode, are sampled too); ends when
+  PIDFILE disappears.
+- ``python -m legible_nav.soak report CSV BAG [--episodes FILE]``: one JSON object with the
+  planner's planning-time statistics and deadline overruns (its last ``/diagnostics`` in the
+  bag) and, per process, the RSS at minute 1 and at the end and the growth between them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+import sys
+import time
+from typing import Any, Sequence
+
+PLANNER_STATUS_SUFFIX = 'legible_nav planner'
+
+
+def rss_kb(pid: int) -> int | None:
+    """Return the VmRSS of a live process in kB, or None if it is gone."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def read_pidfile(path: Path) -> list[tuple[str, int]]:
+    """(name, pid) of every well-formed line of a pid file."""
+    out = []
+    try:
+        text = path.read_text()
+    except OSError:
+        return out
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[1].isdigit():
+            out.append((parts[0], int(parts[1])))
+    return out
+
+
+def sample(pidfile: Path, out_csv: Path, interval: float) -> int:
+    """Sample RSS until pidfile is removed; return 0."""
+    start = time.monotonic()
+    with out_csv.open('a', newline='') as stream:
+        writer = csv.writer(stream)
+        if out_csv.stat().st_size == 0:
+            writer.writerow(['time_s', 'name', 'pid', 'rss_kb'])
+        while pidfile.exists():
+            now = time.monotonic() - start
+            for name, pid in read_pidfile(pidfile):
+                kb = rss_kb(pid)
+                if kb is not None:
+                    writer.writerow([f'{now:.1f}', name, pid, kb])
+            stream.flush()
+            time.sleep(interval)
+    return 0
+
+
+def rss_growth(rows: list[dict[str, str]], after_s: float = 60.0) -> dict[str, Any]:
+    """
+    Per process name: RSS (MB) at the first sample >= after_s and at the last, and growth.
+
+    Names ending in ``_<k>`` (one simulator per episode) are grouped: their entry compares the
+    peak RSS of the first process that lived past after_s with the peak of the last one.
+    """
+    by_name: dict[str, list[tuple[float, int, int]]] = {}
+    for row in rows:
+        by_name.setdefault(row['name'], []).append(
+            (float(row['time_s']), int(row['pid']), int(row['rss_kb'])))
+    out: dict[str, Any] = {}
+    groups: dict[str, list[list[tuple[float, int, int]]]] = {}
+    for name, samples in by_name.items():
+        base, _, k = name.rpartition('_')
+        if base and k.isdigit():
+            groups.setdefault(base, []).append(samples)
+            continue
+        later = [s for s in samples if s[0] >= after_s] or samples
+        first, last = later[0], samples[-1]
+        out[name] = {'rss_mb_minute1': first[2] / 1024, 'rss_mb_end': last[2] / 1024,
+                     'growth_mb': (last[2] - first[2]) / 1024,
+                     'from_s': first[0], 'to_s': last[0], 'samples': len(samples)}
+    for base, runs in groups.items():
+        runs.sort(key=lambda s: s[0][0])
+        later = [r for r in runs if r[-1][0] >= after_s] or runs
+        first_peak = max(s[2] for s in later[0]) / 1024
+        last_peak = max(s[2] for s in runs[-1]) / 1024
+        out[base] = {'processes': len(runs), 'peak_rss_mb_first': first_peak,
+                     'peak_rss_mb_last': last_peak, 'growth_mb': last_peak - first_peak}
+    return out
+
+
+def planner_diagnostics(bag_dir: Path) -> list[dict[str, str]]:
+    """Key/values of every planner status in the bag's /diagnostics, in order."""
+    from mcap_ros2.reader import read_ros2_messages
+    files = sorted(Path(bag_dir).glob('*.mcap'))
+    if not files:
+        return []
+    out = []
+    for item in read_ros2_messages(str(files[0]), topics=['/diagnostics']):
+        for status in item.ros_msg.status:
+            if status.name.endswith(PLANNER_STATUS_SUFFIX):
+                out.append({kv.key: kv.value for kv in status.values})
+    return out
+
+
+def _number(value: str | None) -> float | None:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def report(rss_csv: Path, bag_dir: Path, episodes: Path | None = None) -> dict[str, Any]:
+    """Summarise a soak run (see the module docstring)."""
+    with rss_csv.open() as stream:
+        rows = list(csv.DictReader(stream))
+    diags = planner_diagnostics(bag_dir)
+    last = diags[-1] if diags else {}
+    planning = {key: _number(last.get(f'planning_ms_{key}'))
+                for key in ('median', 'p95', 'mean', 'max')}
+    summary: dict[str, Any] = {
+        'plans': int(last.get('plans', 0) or 0),
+        'planning_ms': planning,
+        'deadline_overruns': int(last.get('deadline_overruns', 0) or 0),
+        'deadline_hits': int(last.get('deadline_hits', 0) or 0),
+        'fallback_steps': int(last.get('fallback_steps', 0) or 0),
+        'rss': rss_growth(rows),
+    }
+    if episodes is not None and episodes.exists():
+        lines = [json.loads(line) for line in episodes.read_text().splitlines() if line]
+        summary['episodes'] = len(lines)
+        if lines:
+            summary['min_dist_min'] = min(m.get('min_dist', math.inf) for m in lines)
+            p95 = [m['planning_ms']['p95'] for m in lines
+                   if isinstance(m.get('planning_ms'), dict) and 'p95' in m['planning_ms']]
+            if p95:
+                summary['episode_planning_p95_ms_max'] = max(p95)
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``sample`` or ``report``."""
+    parser = argparse.ArgumentParser(prog='python -m legible_nav.soak', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest='command', required=True)
+    s = sub.add_parser('sample', help='sample VmRSS of the processes in a pid file')
+    s.add_argument('pidfile', type=Path)
+    s.add_argument('csv', type=Path)
+    s.add_argument('--interval', type=float, default=3.0)
+    r = sub.add_parser('report', help='summarise a soak run as JSON')
+    r.add_argument('csv', type=Path)
+    r.add_argument('bag', type=Path)
+    r.add_argument('--episodes', type=Path)
+    args = parser.parse_args(argv)
+    if args.command == 'sample':
+        if not args.interval > 0:
+            parser.error('--interval must be > 0')
+        return sample(args.pidfile, args.csv, args.interval)
+    print(json.dumps(report(args.csv, args.bag, args.episodes), indent=1))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

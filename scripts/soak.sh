@@ -1,0 +1,114 @@
+#!/usr/bin/env bash
+# Soak run: the closed loop over ROS 2 for M minutes, then a report of the planner's planning
+# times, deadline overruns and the memory (RSS) growth of every node.
+#
+# One planner (lockstep) and one recorder run the whole time; a lockstep simulator runs one
+# head-on episode after another (scenario head-on:K, seed K for episode K). Every few
+# seconds the VmRSS of each process is sampled from /proc; the report compares minute 1 with
+# the end (one simulator per episode: first and last episode's peak).
+#
+# Usage: scripts/soak.sh --minutes M [--out DIR] [--method METHOD] [--human MODE]
+#   --minutes   how long to run (decimal allowed); the running episode is finished
+#   --out       output directory (default runs/soak_<time>): bag/, rss.csv,
+#               episodes.jsonl, soak.json (the report), logs/
+# Environment: ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE (default: a domain of its own,
+# LOCALHOST), LEGIBLE_NAV_VENV, LN_SOAK_SAMPLE_S (RSS sampling period, default 3).
+set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
+
+minutes=""
+out=""
+method=ours
+human=ibr
+usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --minutes) minutes="$2"; shift 2 ;;
+    --out) out="$2"; shift 2 ;;
+    --method) method="$2"; shift 2 ;;
+    --human) human="$2"; shift 2 ;;
+    -h|--help) usage; exit 0 ;;
+    *) ln_log "unknown argument $1"; usage >&2; exit 2 ;;
+  esac
+done
+if ! [[ "$minutes" =~ ^[0-9]+(\.[0-9]+)?$ ]]; then
+  ln_log "--minutes M is required (a number of minutes, e.g. 10 or 0.5), got '$minutes'"
+  usage >&2
+  exit 2
+fi
+run_s="$("$ln_py" -c "print(int(round(float('$minutes') * 60)))")"
+out="${out:-runs/soak_$(date -u +%Y%m%dT%H%M%SZ)}"
+mkdir -p "$out/logs"
+out="$(cd "$out" && pwd)"
+bag="$out/bag"
+ln_bag="$bag"
+if [ -e "$bag" ]; then
+  ln_log "$bag exists already: choose another --out"
+  exit 2
+fi
+rm -f "$out/rss.csv" "$out/episodes.jsonl" "$out/soak.json"
+pidfile="$out/pids"
+
+topics="[odom, goal_pose, cmd_vel, plan, markers, /diagnostics, /clock, episode/metrics, \
+human/pose, human/twist, human/odom, human/goal_pose, human/predicted_path]"
+recorded="[cmd_vel, plan, markers, /diagnostics, /clock, human/odom, human/predicted_path]"
+
+ln_ros_defaults
+ln_install_traps
+# The sampler ends when the pid file goes (on any exit, after the nodes are stopped).
+trap 'ln_on_exit; rm -f "$pidfile"' EXIT
+mapfile -t recorder < <(ln_node_command recorder)
+mapfile -t planner < <(ln_node_command planner)
+mapfile -t simulator < <(ln_node_command simulator)
+
+ln_start recorder "$out/logs/recorder.log" "${recorder[@]}" --ros-args \
+  -p output:="$bag" -p "topics:=$topics"
+ln_start planner "$out/logs/planner.log" "${planner[@]}" --ros-args \
+  --params-file "$ln_config/planner.yaml" -p method:="$method" -p lockstep:=true \
+  -p cmd_vel_stamped:=true -p max_planning_ms:=0.0
+{ echo "recorder $(ln_pid_of recorder)"; echo "planner $(ln_pid_of planner)"; } >"$pidfile"
+"$ln_py" -m legible_nav.soak sample "$pidfile" "$out/rss.csv" \
+  --interval "${LN_SOAK_SAMPLE_S:-3}" &
+sampler=$!
+
+end=$(( SECONDS + run_s ))
+k=0
+while [ "$SECONDS" -lt "$end" ] || [ "$k" = 0 ]; do
+  for name in planner recorder; do
+    if ! kill -0 "$(ln_pid_of "$name")" 2>/dev/null; then
+      ln_log "$name exited early; see $out/logs/$name.log"
+      tail -n 20 "$out/logs/$name.log" >&2
+      exit 1
+    fi
+  done
+  name="simulator_$k"
+  ln_start "$name" "$out/logs/$name.log" "${simulator[@]}" --ros-args \
+    --params-file "$ln_config/simulator.yaml" -p mode:=lockstep \
+    -p scenario:="head-on:$(( k % 199 ))" -p human_mode:="$human" -p seed:="$k" \
+    -p cmd_vel_stamped:=true -p wait_for_subscribers:=2 -p "wait_for_topics:=$recorded" \
+    -p exit_when_done:=true -p lockstep_timeout:=5.0 -p metrics_file:="$out/metrics_$k.json"
+  pid="$(ln_pid_of "$name")"
+  echo "$name $pid" >>"$pidfile"
+  status=0
+  wait "$pid" || status=$?
+  if [ "$status" != 0 ] || [ ! -s "$out/metrics_$k.json" ]; then
+    ln_log "episode $k failed (exit $status); see $out/logs/$name.log"
+    tail -n 20 "$out/logs/$name.log" >&2
+    exit 1
+  fi
+  tail -n 1 "$out/metrics_$k.json" >>"$out/episodes.jsonl"
+  rm -f "$out/metrics_$k.json"
+  k=$(( k + 1 ))
+  ln_log "episode $k done ($(( SECONDS )) s of $run_s s)"
+done
+sleep 1.5     # one more /diagnostics (1 Hz) with every plan counted
+ln_stop_all
+rm -f "$pidfile"
+wait "$sampler" 2>/dev/null || true
+if [ ! -f "$bag/metadata.yaml" ]; then
+  ln_log "the bag $bag was not closed; see $out/logs/recorder.log"
+  exit 1
+fi
+"$ln_py" -m legible_nav.soak report "$out/rss.csv" "$bag" --episodes "$out/episodes.jsonl" \
+  | tee "$out/soak.json"
+echo "report: $out/soak.json"
