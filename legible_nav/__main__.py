@@ -4,4 +4,5 @@ import sys
 
 from legible_nav.cli import main
 
+
 sys.exit(main())

@@ -27,6 +27,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+
 NS_PER_S = 1_000_000_000
 
 
@@ -143,11 +144,10 @@ def human_ids_in(topics: list[str], prefix: str) -> list[str]:
 def episode_from_bag(path: str | Path, namespace: str = '', humans: list[str] | None = None,
                      world_frame: str | None = None):
     """Rebuild an EpisodeResult from a bag; also return what else the bag said."""
-    import numpy as np
-
     from legible_nav.bags import read_bag
     from legible_nav.scenarios import AgentSpec, Scenario
     from legible_nav.simulation import EpisodeResult
+    import numpy as np
 
     prefix = '/' + namespace.strip('/') if namespace.strip('/') else ''
     contents = read_bag(path)

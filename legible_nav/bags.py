@@ -46,6 +46,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 from rosbags.typesys.store import Typestore
 
+
 #: rosbag2 metadata format version written (Jazzy's rosbag2 writes 9 too).
 BAG_FORMAT_VERSION = 9
 #: Seconds of data a SIGKILL may lose at most (plus what DDS had not delivered yet).

@@ -1,4 +1,5 @@
-"""Command line: ``python -m legible_nav <command>``.
+"""
+Command line: ``python -m legible_nav <command>``.
 
 Commands whose modules are heavy (JAX, CVXPY) import them only when run.
 """
@@ -13,6 +14,7 @@ import sys
 from typing import Any
 
 from legible_nav import __version__
+
 
 # command -> module providing add_arguments(parser) and run(args) -> int
 EXTERNAL_COMMANDS = {
@@ -47,7 +49,7 @@ def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--seed', type=int, default=0, help='human noise seed')
     parser.add_argument('--noise', type=float, default=0.05, help='human control noise')
     parser.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
-                        help="planner override, e.g. --set ego.markup=1.1 (ours/oc/vibr)")
+                        help='planner override, e.g. --set ego.markup=1.1 (ours/oc/vibr)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--plot', help='write a PNG of the trajectories here')
 
@@ -104,7 +106,7 @@ def add_hj_build_arguments(parser: argparse.ArgumentParser) -> None:
                         default=None, help='grid nodes (default 41 41 16 10 10)')
     parser.add_argument('--extent', type=float, default=None, help='|x_rel|, |y_rel| (m)')
     parser.add_argument('--horizon', type=float, default=None, help='tube horizon (s)')
-    parser.add_argument('--accuracy', default=None, help="hj_reachability accuracy")
+    parser.add_argument('--accuracy', default=None, help='hj_reachability accuracy')
     parser.add_argument('--small', action='store_true', help='the small test grid')
     parser.add_argument('--cache-dir', default=None,
                         help='default $LEGIBLE_NAV_CACHE or ~/.cache/legible_nav')
@@ -114,6 +116,7 @@ def add_hj_build_arguments(parser: argparse.ArgumentParser) -> None:
 def run_hj_build(args: argparse.Namespace) -> int:
     """Build (or find) the HJ value table and say where it is."""
     import dataclasses
+
     from legible_nav.baselines import hj
     spec = hj.SMALL_GRID if args.small else hj.HJGridSpec()
     changes = {k: v for k, v in (('shape', tuple(args.shape) if args.shape else None),
@@ -128,7 +131,7 @@ def run_hj_build(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser."""
+    """Build the full argument parser."""
     parser = argparse.ArgumentParser(prog='python -m legible_nav',
                                      description='legible & proactive IBR planning tools')
     parser.add_argument('--version', action='version', version=__version__)

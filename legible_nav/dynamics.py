@@ -1,50 +1,119 @@
-"""Dynamically-extended unicycle: exact zero-order-hold step and its exact Jacobians.
+"""
+Dynamically-extended unicycle: exact zero-order-hold step and its exact Jacobians.
 
 State x = [px, py, theta, v], control u = [omega, a], continuous model
-xdot = [v cos(theta), v sin(theta), omega, a]. With u held over dt the step has a closed form;
-below |omega| < SMALL_OMEGA the closed form loses digits to cancellation, so its Taylor series
-in omega (SERIES_TERMS terms) takes over. The series keeps d(p)/d(omega) nonzero (unlike a
-straight-line limit) and matches the closed form to ~1e-14 at the switch.
+xdot = [v cos(theta), v sin(theta), omega, a]. With u held over dt, in complex notation
+z = px + i py, the displacement is
+
+    dz = e^{i theta} (v F_0 + a F_1),   F_k = integral_0^dt s^k e^{i omega s} ds,
+
+and every Jacobian entry follows from the same moments: dz/dtheta = i dz,
+dz/dv = e^{i theta} F_0, dz/da = e^{i theta} F_1, dz/domega = i e^{i theta} (v F_1 + a F_2).
+F_k = dt^(k+1) G_k(phi) with phi = omega dt and G_k(phi) = integral_0^1 s^k e^{i phi s} ds.
+Below |phi| < SERIES_PHI the moments come from their Taylor series in phi (the closed form
+loses digits to cancellation there), above from the closed form; the two agree to ~1e-15 at
+the switch. The series keeps d(p)/d(omega) nonzero at omega = 0 (unlike a straight-line
+limit). Evaluating the series as one small matrix product keeps the numpy call count low,
+which is what costs time on 25-step horizons.
 """
 
 from __future__ import annotations
 
+import cmath
 import math
 
 import numpy as np
 
-SMALL_OMEGA = 0.05
-SERIES_TERMS = 6
+
+SERIES_PHI = 0.25            # |omega dt| below which the moments use the Taylor series
+SERIES_TERMS = 13            # 0.25^13 / 13! < 1e-17: the series is exact to rounding
+SMALL_OMEGA = SERIES_PHI / 0.1   # the same switch in rad/s at the nominal dt = 0.1 s
+
+# G_k(phi) = sum_n (i phi)^n / (n! (n + k + 1)), k = 0, 1, 2, split by the parity of n into
+# a real series and phi times another real one, both in psi = phi^2: one power table
+# [psi^m, phi psi^m], one small matrix product whose columns are (Re G_k, Im G_k) pairs, i.e.
+# G as a complex array (numpy calls, not flops, are what cost time on 25-step horizons).
+_HALF_TERMS = (SERIES_TERMS + 1) // 2
+_PSI_POWERS = np.arange(_HALF_TERMS)
+_SERIES = np.zeros((2 * _HALF_TERMS, 6))
+for _m in range(_HALF_TERMS):
+    for _k in range(3):
+        _SERIES[_m, 2 * _k] = (-1)**_m / (math.factorial(2 * _m) * (2 * _m + _k + 1))
+        _SERIES[_HALF_TERMS + _m, 2 * _k + 1] = \
+            (-1)**_m / (math.factorial(2 * _m + 1) * (2 * _m + _k + 2))
+_SERIES_REAL = [[1.0 / (math.factorial(n) * (n + k + 1)) for k in range(2)]
+                for n in range(SERIES_TERMS)]
 
 
-def _series(v, a, om, th, dt):
-    """Taylor series in omega of the displacement and of its derivatives.
+def _moments_closed(phi: np.ndarray) -> np.ndarray:
+    """G_0..G_2 (n, 3) by the closed form (integration by parts); |phi| must not be small."""
+    iphi = 1j * phi
+    e = np.exp(iphi)
+    g0 = (e - 1.0) / iphi
+    g1 = (e - g0) / iphi
+    g2 = (e - 2.0 * g1) / iphi
+    return np.stack([g0, g1, g2], axis=-1)
 
-    dp = sum_k omega^k / k! * I_k * [cos, sin](theta + k pi/2), with
-    I_k = integral_0^dt (v + a s) s^k ds. Returns (px, py) pairs for the displacement and
-    its derivatives with respect to omega, v and a.
+
+def moments(phi: np.ndarray) -> np.ndarray:
+    """G_k(phi) = integral_0^1 s^k e^{i phi s} ds for k = 0, 1, 2; phi (n,) -> (n, 3)."""
+    phi = np.asarray(phi, float)
+    psi = phi * phi
+    even = psi[:, None] ** _PSI_POWERS
+    table = np.concatenate((even, phi[:, None] * even), axis=1)
+    out = (table @ _SERIES).view(complex)
+    if psi.max(initial=0.0) >= SERIES_PHI * SERIES_PHI:
+        large = np.abs(phi) >= SERIES_PHI
+        out[large] = _moments_closed(phi[large])
+    return out
+
+
+# Row order of linearize_parts' result.
+DZ, DZ_DV, DZ_DOMEGA, DZ_DA = range(4)
+
+
+def linearize_parts(th: np.ndarray, v: np.ndarray, om: np.ndarray, a: np.ndarray,
+                    dt: float) -> np.ndarray:
     """
-    z = np.zeros(np.shape(th))
-    px, py, wx, wy, vx, vy, ax, ay = z, z, z, z, z, z, z, z
-    fact = 1.0
-    om_k = np.ones(np.shape(th))         # omega^k
-    om_km1 = np.zeros(np.shape(th))      # omega^(k-1), 0 for k = 0
-    for k in range(SERIES_TERMS):
-        if k:
-            fact *= k
-        c, s = np.cos(th + k * math.pi / 2), np.sin(th + k * math.pi / 2)
-        mv, ma = dt**(k + 1) / (k + 1), dt**(k + 2) / (k + 2)
-        moment = v * mv + a * ma
-        f0 = om_k / fact
-        px, py = px + f0 * moment * c, py + f0 * moment * s
-        vx, vy = vx + f0 * mv * c, vy + f0 * mv * s
-        ax, ay = ax + f0 * ma * c, ay + f0 * ma * s
-        if k:
-            f1 = om_km1 / (fact / k) * moment
-            wx, wy = wx + f1 * c, wy + f1 * s
-        om_km1 = om_k
-        om_k = om_k * om
-    return (px, py), (wx, wy), (vx, vy), (ax, ay)
+    Compute the displacement and its derivatives, complex (px + i py), for 1-D arrays.
+
+    Returns a (4, n) complex array with rows (dz, dz/dv, dz/domega, dz/da) (indices DZ,
+    DZ_DV, DZ_DOMEGA, DZ_DA); dz/dtheta = i dz. The QP reads these directly.
+    """
+    phi = om * dt
+    psi = phi * phi
+    if psi.max(initial=0.0) >= SERIES_PHI * SERIES_PHI:
+        f = moments(phi) * _dt_cached(dt)[0]
+    else:
+        # the series, with dt^(k+1) folded into its coefficients: F_k directly
+        even = psi[:, None] ** _PSI_POWERS
+        table = np.concatenate((even, phi[:, None] * even), axis=1)
+        f = (table @ _dt_cached(dt)[1]).view(complex)
+    f *= np.exp(1j * th)[:, None]                # e^{i theta} F_k
+    out = np.empty((4, len(th)), complex)
+    out[DZ_DV] = f[:, 0]
+    out[DZ_DA] = f[:, 1]
+    dz, dz_dw = out[DZ], out[DZ_DOMEGA]
+    np.multiply(v, f[:, 0], out=dz)
+    dz += a * f[:, 1]
+    np.multiply(v, f[:, 1], out=dz_dw)
+    dz_dw += a * f[:, 2]
+    dz_dw *= 1j
+    return out
+
+
+_DT_CACHE: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _dt_cached(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """([dt, dt^2, dt^3], the series coefficients of F_k = dt^(k+1) G_k), cached per dt."""
+    cached = _DT_CACHE.get(dt)
+    if cached is None:
+        powers = np.array([dt, dt * dt, dt * dt * dt])
+        cached = (powers, _SERIES * np.repeat(powers, 2)[None, :])
+        if len(_DT_CACHE) < 64:
+            _DT_CACHE[dt] = cached
+    return cached
 
 
 def step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -62,56 +131,44 @@ def linearize(x: np.ndarray, u: np.ndarray, dt: float
     u = np.broadcast_to(u, lead + (2,)).reshape(-1, 2)
     th, v = x[:, 2], x[:, 3]
     om, a = u[:, 0], u[:, 1]
-    s0, c0 = np.sin(th), np.cos(th)
-    th1 = th + om * dt
-    v1 = v + a * dt
-    s1, c1 = np.sin(th1), np.cos(th1)
-
-    small = np.abs(om) < SMALL_OMEGA
-    w = np.where(small, 1.0, om)     # safe divisor; small entries are overwritten below
-    w2, w3 = w * w, w * w * w
-    # Closed form.
-    npx = w * v1 * s1 + a * c1 - a * c0 - v * w * s0
-    npy = -w * v1 * c1 + a * (s1 - s0) + v * w * c0
-    dpx, dpy = npx / w2, npy / w2
-    dpx_dv, dpy_dv = (s1 - s0) / w, (c0 - c1) / w
-    dpx_da = dt * s1 / w + (c1 - c0) / w2
-    dpy_da = -dt * c1 / w + (s1 - s0) / w2
-    dnpx = v1 * s1 + w * v1 * c1 * dt - a * s1 * dt - v * s0
-    dnpy = -v1 * c1 + w * v1 * s1 * dt + a * c1 * dt + v * c0
-    dpx_dw = dnpx / w2 - 2 * npx / w3
-    dpy_dw = dnpy / w2 - 2 * npy / w3
-    if np.any(small):
-        idx = np.flatnonzero(small)
-        series = _series(v[idx], a[idx], om[idx], th[idx], dt)
-        for (ex, ey), (sx, sy) in zip(((dpx, dpy), (dpx_dw, dpy_dw), (dpx_dv, dpy_dv),
-                                       (dpx_da, dpy_da)), series):
-            ex[idx] = sx
-            ey[idx] = sy
-
-    shape = th.shape
-    nxt = np.empty(shape + (4,))
-    nxt[..., 0] = x[..., 0] + dpx
-    nxt[..., 1] = x[..., 1] + dpy
-    nxt[..., 2] = th1
-    nxt[..., 3] = v1
-    A = np.zeros(shape + (4, 4))
-    A[..., 0, 0] = 1.0
-    A[..., 1, 1] = 1.0
-    A[..., 2, 2] = 1.0
-    A[..., 3, 3] = 1.0
-    A[..., 0, 2] = -dpy          # rotating theta rotates the displacement
-    A[..., 1, 2] = dpx
-    A[..., 0, 3] = dpx_dv
-    A[..., 1, 3] = dpy_dv
-    B = np.zeros(shape + (4, 2))
-    B[..., 0, 0] = dpx_dw
-    B[..., 1, 0] = dpy_dw
-    B[..., 2, 0] = dt
-    B[..., 0, 1] = dpx_da
-    B[..., 1, 1] = dpy_da
-    B[..., 3, 1] = dt
+    dz, dz_dv, dz_dw, dz_da = linearize_parts(th, v, om, a, dt)
+    n = len(th)
+    nxt = np.empty((n, 4))
+    nxt[:, 0] = x[:, 0] + dz.real
+    nxt[:, 1] = x[:, 1] + dz.imag
+    nxt[:, 2] = th + om * dt
+    nxt[:, 3] = v + a * dt
+    A = np.zeros((n, 4, 4))
+    A[:, 0, 0] = A[:, 1, 1] = A[:, 2, 2] = A[:, 3, 3] = 1.0
+    A[:, 0, 2] = -dz.imag          # rotating theta rotates the displacement
+    A[:, 1, 2] = dz.real
+    A[:, 0, 3] = dz_dv.real
+    A[:, 1, 3] = dz_dv.imag
+    B = np.zeros((n, 4, 2))
+    B[:, 0, 0] = dz_dw.real
+    B[:, 1, 0] = dz_dw.imag
+    B[:, 2, 0] = dt
+    B[:, 0, 1] = dz_da.real
+    B[:, 1, 1] = dz_da.imag
+    B[:, 3, 1] = dt
     return nxt.reshape(lead + (4,)), A.reshape(lead + (4, 4)), B.reshape(lead + (4, 2))
+
+
+def _displacement_scalar(th: float, v: float, om: float, a: float, dt: float) -> complex:
+    """Return dz = e^{i theta} (v F_0 + a F_1), with scalar math (no numpy overhead)."""
+    phi = om * dt
+    if abs(phi) < SERIES_PHI:
+        iphi = 1j * phi
+        g0 = g1 = 0j
+        for c0, c1 in reversed(_SERIES_REAL):      # Horner in (i phi)
+            g0 = g0 * iphi + c0
+            g1 = g1 * iphi + c1
+    else:
+        iphi = 1j * phi
+        e = cmath.exp(iphi)
+        g0 = (e - 1.0) / iphi
+        g1 = (e - g0) / iphi
+    return cmath.exp(1j * th) * (v * dt * g0 + a * dt * dt * g1)
 
 
 def step_scalar(x: np.ndarray | list[float], u: np.ndarray | list[float],
@@ -119,28 +176,20 @@ def step_scalar(x: np.ndarray | list[float], u: np.ndarray | list[float],
     """One exact step with scalar math (fast for the sequential rollouts)."""
     px, py, th, v = float(x[0]), float(x[1]), float(x[2]), float(x[3])
     om, a = float(u[0]), float(u[1])
-    th1, v1 = th + om * dt, v + a * dt
-    s0, c0, s1, c1 = math.sin(th), math.cos(th), math.sin(th1), math.cos(th1)
-    if abs(om) < SMALL_OMEGA:
-        (sx, sy), _, _, _ = _series(np.array([v]), np.array([a]), np.array([om]),
-                                    np.array([th]), dt)
-        dpx, dpy = float(sx[0]), float(sy[0])
-    else:
-        w2 = om * om
-        dpx = (om * v1 * s1 + a * c1 - a * c0 - v * om * s0) / w2
-        dpy = (-om * v1 * c1 + a * (s1 - s0) + v * om * c0) / w2
-    return [px + dpx, py + dpy, th1, v1]
+    dz = _displacement_scalar(th, v, om, a, dt)
+    return [px + dz.real, py + dz.imag, th + om * dt, v + a * dt]
 
 
 def rollout(x0: np.ndarray, controls: np.ndarray, dt: float) -> np.ndarray:
     """States x_0..x_N from x0 under controls (N, 2) with the exact step."""
     n = len(controls)
     out = np.empty((n + 1, 4))
-    x = [float(c) for c in x0]
-    out[0] = x
-    for t in range(n):
-        x = step_scalar(x, controls[t], dt)
-        out[t + 1] = x
+    px, py, th, v = (float(c) for c in x0)
+    out[0] = (px, py, th, v)
+    for t, (om, a) in enumerate(np.asarray(controls, float).tolist()):
+        dz = _displacement_scalar(th, v, om, a, dt)
+        px, py, th, v = px + dz.real, py + dz.imag, th + om * dt, v + a * dt
+        out[t + 1] = (px, py, th, v)
     return out
 
 

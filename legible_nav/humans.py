@@ -1,4 +1,5 @@
-"""Simulated humans for experiments (algorithm.md §6).
+"""
+Simulated humans for experiments (algorithm.md §6).
 
 A planning human is the same IBR planner as the robot's, seen from the human's side with its
 own parameters (``params.human_preset``) and its own model of the robot; the robot never sees
@@ -10,11 +11,11 @@ from __future__ import annotations
 
 from typing import Protocol
 
-import numpy as np
-
 from legible_nav.interfaces import Observation
 from legible_nav.params import HUMAN_PLANNER_MODELS, human_preset
 from legible_nav.planner import Planner
+import numpy as np
+
 
 HUMAN_MODELS = HUMAN_PLANNER_MODELS + ('constant_velocity',)
 
@@ -59,7 +60,7 @@ class ConstantVelocityHuman:
 
 
 def make_human(model: str, name: str = 'human') -> HumanPolicy:
-    """A simulated human by model name (one of HUMAN_MODELS)."""
+    """Make a simulated human by model name (one of HUMAN_MODELS)."""
     if model == 'constant_velocity':
         return ConstantVelocityHuman()
     if model in HUMAN_PLANNER_MODELS:

@@ -1,4 +1,5 @@
-"""Iterated best response (IBR) between one ego agent and the agents it models (§4).
+"""
+Iterated best response (IBR) between one ego agent and the agents it models (§4).
 
 One MPC step: straight-line guesses, each agent's ideal plan (which sets its inconvenience
 budget and initialises IBR, paper "IBR initialization"), then K rounds in which the ego
@@ -10,14 +11,14 @@ predictions every agent avoids but nobody models as responding.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
-
-import numpy as np
+import time
 
 from legible_nav.params import PlannerParams
 from legible_nav.qp import convenience
-from legible_nav.trajopt import AgentOptimizer, SolveLog, Trajectory, straight_line_guess
+from legible_nav.safety import nearer_far_agents
+from legible_nav.trajopt import AgentOptimizer, SolveLog, straight_line_guess, Trajectory
+import numpy as np
 
 
 @dataclass
@@ -33,6 +34,8 @@ class IBRResult:
     rounds: int
     log: SolveLog = field(default_factory=SolveLog)
     deadline_hit: bool = False
+    skipped_ideals: int = 0              # humans predicted by straight-line guesses (deadline)
+    skipped_responses: int = 0           # human follower solves left out (deadline)
 
 
 def constant_velocity_positions(states: np.ndarray, horizon: int, dt: float) -> np.ndarray:
@@ -51,6 +54,8 @@ class IBRSolver:
         self.name = name
         self.ego_opt = self._optimizer(name, params.ego)
         self.other_opts: list[AgentOptimizer] = []
+        self._ego_follower_s = 0.0       # last robot follower solve (s): deadline reserve
+        self._other_follower_s: dict[int, float] = {}    # last follower solve per human (s)
 
     def _optimizer(self, name: str, cost) -> AgentOptimizer:
         p = self.params
@@ -61,15 +66,22 @@ class IBRSolver:
         """Forget warm starts."""
         self.ego_opt.reset()
         self.other_opts = []
+        self._ego_follower_s = 0.0
+        self._other_follower_s = {}
 
     def solve(self, x0: np.ndarray, goal: np.ndarray, other_states: np.ndarray,
               other_goals: np.ndarray, peripheral: np.ndarray, ego_walls: np.ndarray,
               other_walls: np.ndarray, deadline: float | None = None) -> IBRResult:
-        """Run one IBR step.
+        """
+        Run one IBR step.
 
         x0 (4,), goal (3,); other_states (H, 4), other_goals (H, 3); peripheral (P, N+1, 2)
         predicted positions; *_walls (W, 3) half-plane rows for the ego and the others;
-        deadline: a ``time.perf_counter()`` value after which no new round starts.
+        deadline: a ``time.perf_counter()`` value. The ego's ideal and its first follower
+        solve always run; every other solve starts only when its expected duration (the
+        last one of its kind) fits before the deadline, keeping time for the ego's first
+        follower solve. A human whose ideal is skipped keeps its straight-line guess (it
+        walks on toward its goal) and does not respond in this step.
         """
         p = self.params
         n_h = len(other_states)
@@ -79,12 +91,23 @@ class IBRSolver:
         log = SolveLog()
         n_steps, dt = p.horizon, p.dt
 
+        tic = time.perf_counter()
         ego_ideal = self.ego_opt.solve_ideal(
             x0, goal, ego_walls, straight_line_guess(x0, goal, n_steps, dt), log)
-        ideals = [self.other_opts[i].solve_ideal(
-            other_states[i], other_goals[i], other_walls,
-            straight_line_guess(other_states[i], other_goals[i], n_steps, dt), log)
-            for i in range(n_h)]
+        ideal_s = time.perf_counter() - tic
+
+        def fits(expected: float, reserve: float = 0.0) -> bool:
+            return deadline is None or time.perf_counter() + expected + reserve <= deadline
+
+        ideals, guessed = [], set()
+        for i in range(n_h):
+            guess = straight_line_guess(other_states[i], other_goals[i], n_steps, dt)
+            if fits(ideal_s, self._ego_follower_s):
+                ideals.append(self.other_opts[i].solve_ideal(
+                    other_states[i], other_goals[i], other_walls, guess, log))
+            else:
+                ideals.append(guess)
+                guessed.add(i)
         budgets = [_budget(p.ego.budget, ego_ideal, goal, p.ego.inconvenience_weights)]
         budgets += [_budget(p.other.budget, ideals[i], other_goals[i],
                             p.other.inconvenience_weights) for i in range(n_h)]
@@ -92,7 +115,8 @@ class IBRSolver:
         ego = ego_ideal
         others = list(ideals)
         rounds = 0
-        deadline_hit = False
+        deadline_hit = bool(guessed)
+        skipped_responses = 0
         round_start = time.perf_counter()
         for k in range(p.ibr_rounds):
             if deadline is not None and k > 0:
@@ -104,15 +128,26 @@ class IBRSolver:
             previous = [ego.states] + [o.states for o in others]
             fixed = np.stack([o.states[:, :2] for o in others] + list(peripheral), 0) \
                 if (n_h or len(peripheral)) else np.zeros((0, n_steps + 1, 2))
+            fixed = nearer_far_agents(fixed, ego.states[:, :2])     # well-scaled rows
+            tic = time.perf_counter()
             ego = self.ego_opt.solve_follower(x0, goal, ego_walls, fixed, ego, budgets[0], log)
+            self._ego_follower_s = time.perf_counter() - tic
             if p.respond:
                 for i in range(n_h):
+                    expected = max(self._ego_follower_s, self._other_follower_s.get(i, 0.0))
+                    if i in guessed or not fits(expected):
+                        skipped_responses += 1
+                        deadline_hit = True
+                        continue
+                    tic = time.perf_counter()
                     fixed_i = [ego.states[:, :2]] + [others[j].states[:, :2]
                                                      for j in range(n_h) if j != i]
-                    fixed_i = np.stack(fixed_i + list(peripheral), 0)
+                    fixed_i = nearer_far_agents(np.stack(fixed_i + list(peripheral), 0),
+                                                others[i].states[:, :2])
                     others[i] = self.other_opts[i].solve_follower(
                         other_states[i], other_goals[i], other_walls, fixed_i, others[i],
                         budgets[i + 1], log)
+                    self._other_follower_s[i] = time.perf_counter() - tic
             rounds = k + 1
             if p.ibr_tolerance > 0:
                 now = [ego.states] + [o.states for o in others]
@@ -132,7 +167,8 @@ class IBRSolver:
             incon.append((convenience(plan.states, g4, w) - c_ideal) / max(c_ideal, 1e-9))
         return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
                          budgets=budgets, inconvenience=incon, rounds=rounds, log=log,
-                         deadline_hit=deadline_hit)
+                         deadline_hit=deadline_hit, skipped_ideals=len(guessed),
+                         skipped_responses=skipped_responses)
 
 
 def _budget(rho: float | None, ideal: Trajectory, goal: np.ndarray,

@@ -1,4 +1,5 @@
-"""The data every robot policy takes and returns (planner, baselines, simulated humans).
+"""
+The data every robot policy takes and returns (planner, baselines, simulated humans).
 
 States are ``[px, py, theta, v]`` (world frame, metres, radians, m/s); controls are
 ``[omega, a]`` (rad/s, m/s^2). Arrays are float64 numpy arrays.
@@ -85,6 +86,7 @@ class PlanDiagnostics:
     inconvenience: dict[str, float] = field(default_factory=dict)
     max_slack: float = 0.0
     mode: str = 'planning'   # planning | fallback_shifted | fallback_brake | stopped
+    safety: str = ''         # safety layer (safety.py): '' off | clear | replanned | brake | kept
     message: str = ''
 
     @property

@@ -1,4 +1,5 @@
-"""The paper's metrics (§V-B) and the extras of algorithm.md §8, on state arrays.
+"""
+The paper's metrics (§V-B) and the extras of algorithm.md §8, on state arrays.
 
 States are (T+1, 4) arrays [px, py, theta, v] sampled every dt. Angles are wrapped only where
 compared (intent-reveal time).
@@ -6,16 +7,16 @@ compared (intent-reveal time).
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
+import math
 from typing import Any
-
-import numpy as np
 
 from legible_nav import dynamics
 from legible_nav.params import AgentCost
 from legible_nav.qp import convenience
 from legible_nav.trajopt import goal_heading_near
+import numpy as np
+
 
 INTENT_THRESHOLD = 0.05      # rad: heading change that reveals the passing side
 GOAL_REACHED = 0.3           # m: distance that counts as at the goal for time_to_goal
@@ -88,7 +89,8 @@ def time_to_goal(states: np.ndarray, goal: np.ndarray, dt: float,
 
 def min_time_to_collision(robot: np.ndarray, humans: np.ndarray | list[np.ndarray],
                           radius: float = 1.0) -> float | None:
-    """Smallest constant-velocity time to reach ``radius`` over the episode (s).
+    """
+    Smallest constant-velocity time to reach ``radius`` over the episode (s).
 
     0 when already within radius; None when no extrapolation ever reaches it.
     """
@@ -115,15 +117,16 @@ def min_time_to_collision(robot: np.ndarray, humans: np.ndarray | list[np.ndarra
 
 @lru_cache(maxsize=1024)
 def solo_convenience(start: tuple, goal: tuple, steps: int, dt: float) -> float:
-    """c of the trajectory the agent would drive alone (no one else) over the episode.
+    """
+    Return c of the trajectory the agent would drive alone over the episode.
 
     Closed loop with the 'ours' planner and nobody around (its ideal plan every step), no
     noise, exact dynamics: the yardstick every agent's realised inconvenience is measured
     against, whatever method drove it.
     """
+    from legible_nav.interfaces import Observation
     from legible_nav.params import method_preset
     from legible_nav.planner import Planner
-    from legible_nav.interfaces import Observation
     planner = Planner(method_preset('ours'), name='solo')
     x = np.array(start, float)
     states = [x]
@@ -139,7 +142,8 @@ def solo_convenience(start: tuple, goal: tuple, steps: int, dt: float) -> float:
 
 
 def realised_inconvenience(states: np.ndarray, goal: np.ndarray, dt: float) -> float:
-    """J_incon of the executed trajectory: c(executed) / c(alone) - 1.
+    """
+    J_incon of the executed trajectory: c(executed) / c(alone) - 1.
 
     c is the paper's convenience (weights [1, 1, 0.1], goal [gx, gy, heading, 0]) over the
     whole episode; "alone" is ``solo_convenience``. 0 means the interaction cost the agent
@@ -178,7 +182,7 @@ def timing_stats(values_ms: list[float]) -> dict[str, float | None]:
 
 
 def episode_metrics(result) -> dict[str, Any]:
-    """The JSON-ready metrics of an EpisodeResult (the `episode --json` schema)."""
+    """Return the JSON-ready metrics of an EpisodeResult (the `episode --json` schema)."""
     humans = [agent_metrics(result.human_states[i], result.human_goals[i], result.dt)
               for i in range(len(result.human_states))]
     robot = agent_metrics(result.robot_states, result.robot_goal, result.dt)

@@ -1,4 +1,5 @@
-"""Every tunable of the planner as validated dataclasses, with the presets of the paper.
+"""
+Every tunable of the planner as validated dataclasses, with the presets of the paper.
 
 ``PlannerParams`` is one agent's planner: its own cost (``ego``), the cost it assumes for the
 agents it interacts with (``other``), the IBR schedule and the OSQP settings. The robot's
@@ -10,9 +11,10 @@ same planner seen from the human's side.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field, replace
+import math
 from typing import Any
+
 
 METHODS = ('ours', 'oc', 'vibr')
 HUMAN_PLANNER_MODELS = ('ibr', 'oc', 'less_cooperative', 'unaware')
@@ -93,8 +95,10 @@ class AgentCost:
 class SolverSettings:
     """OSQP settings and how many SQP corrections the budget may take."""
 
-    eps_abs: float = 1e-5
-    eps_rel: float = 1e-5
+    # 3e-5: plans within ~0.5 mm of the exact QP answers (docs/performance.md), ~30 % fewer
+    # OSQP iterations than 1e-5
+    eps_abs: float = 3e-5
+    eps_rel: float = 3e-5
     max_iter: int = 4000
     check_termination: int = 5
     polishing: bool = False
@@ -106,6 +110,37 @@ class SolverSettings:
         _check('max_iter', self.max_iter, 10, 10**6)
         _check('check_termination', self.check_termination, 1, 1000)
         _check('budget_iterations', self.budget_iterations, 1, 100)
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """
+    The safety layer beyond the paper (``safety.py``, docs/reliability.md); off by default.
+
+    After IBR, the robot's plan is checked against a constant-velocity prediction of every
+    interacting human (a human who does not cooperate); when it comes closer than
+    ``trigger_radius`` within ``check_time``, the robot's follower problem is solved again
+    against both the modelled plans and those predictions with collision radius ``radius``,
+    without the inconvenience budget.
+    """
+
+    enabled: bool = False
+    trigger_radius: float = 0.95         # m: a plan this close to a prediction is re-solved
+    radius: float = 1.05                 # m: collision radius of the re-solve
+    check_time: float = 1.0              # s: how far ahead the predictions are trusted
+    slack_weight: float = 1000.0         # gamma_0 of the re-solve (vIBR's value)
+    iterations: int = 2                  # SCP iterations of the re-solve
+    brake_radius: float = 0.5            # m: still closer than this: brake if that helps
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f'parameter enabled = {self.enabled!r} must be true or false')
+        _check('trigger_radius', self.trigger_radius, 0.0, 10.0, low_open=True)
+        _check('radius', self.radius, 0.0, 10.0, low_open=True)
+        _check('check_time', self.check_time, 0.0, 60.0, low_open=True)
+        _check('slack_weight', self.slack_weight, 0.0, 1e7, low_open=True)
+        _check('iterations', self.iterations, 1, 20)
+        _check('brake_radius', self.brake_radius, 0.0, self.trigger_radius)
 
 
 @dataclass(frozen=True)
@@ -123,6 +158,7 @@ class PlannerParams:
     solver: SolverSettings = field(default_factory=SolverSettings)
     wall_slack_weight: float = 1e4       # heavy, so walls hold unless infeasible
     max_planning_ms: float = 0.0         # deadline for one step; 0 = none
+    safety: SafetyParams = field(default_factory=SafetyParams)
 
     def __post_init__(self) -> None:
         _check('dt', self.dt, 0.0, 1.0, low_open=True)
@@ -168,7 +204,8 @@ def human_preset(name: str) -> PlannerParams:
 
 
 def with_overrides(params: PlannerParams, overrides: dict[str, Any]) -> PlannerParams:
-    """Return params with dotted-key overrides, e.g. {'ego.markup': 1.1, 'ibr_rounds': 2}.
+    """
+    Return params with dotted-key overrides, e.g. {'ego.markup': 1.1, 'ibr_rounds': 2}.
 
     Unknown keys raise ValueError naming the key; values are validated by the dataclasses.
     """

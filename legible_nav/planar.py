@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+
 # How many units in the last place yaw_to_zw searches around (sin, cos)(yaw / 2).
 SEARCH_ULPS = 6
 # A quaternion whose norm is this far from 1 is garbage, not rounding.

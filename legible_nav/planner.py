@@ -1,4 +1,5 @@
-"""The planner facade: measured states in, the first command and the plans out.
+"""
+The planner facade: measured states in, the first command and the plans out.
 
 ``Planner`` serves the robot (method presets ``ours``, ``oc``, ``vibr``) and, seen from the
 other side, every simulated human that plans (human presets). It validates its input, runs
@@ -11,14 +12,15 @@ from __future__ import annotations
 import math
 import time
 
+from legible_nav import dynamics
+from legible_nav.ibr import constant_velocity_positions, IBRSolver
+from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult
+from legible_nav.params import method_preset, PlannerParams
+from legible_nav.qp import wall_rows
+from legible_nav.safety import braking_controls, magnitude_problem, PlanningFrame, SafetyLayer
+from legible_nav.trajopt import goal_heading_near
 import numpy as np
 
-from legible_nav import dynamics
-from legible_nav.ibr import IBRSolver, constant_velocity_positions
-from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult
-from legible_nav.params import PlannerParams, method_preset
-from legible_nav.qp import wall_rows
-from legible_nav.trajopt import goal_heading_near
 
 # A human without a known goal is assumed to keep walking where it heads: its goal is put
 # this far ahead along its heading (well beyond the 2.5 s horizon at walking speed).
@@ -42,10 +44,13 @@ def validate_observation(obs: Observation) -> None:
                                      f'{len(obs.human_states)} humans')
         if not np.all(np.isfinite(obs.human_goals)):
             raise InvalidObservation(f'human_goals is not finite: {obs.human_goals.tolist()}')
+    problem = magnitude_problem(obs)
+    if problem:
+        raise InvalidObservation(problem)
 
 
 def inferred_goal(state: np.ndarray) -> np.ndarray:
-    """The goal assumed for an agent whose goal is unknown: straight ahead, same heading."""
+    """Return the goal assumed for an agent whose goal is unknown: straight ahead."""
     th = float(state[2])
     return np.array([state[0] + INFERRED_GOAL_DISTANCE * math.cos(th),
                      state[1] + INFERRED_GOAL_DISTANCE * math.sin(th), th])
@@ -65,12 +70,16 @@ class Planner:
         self.params = params if params is not None else method_preset('ours')
         self.name = name
         self.ibr = IBRSolver(self.params, name)
+        self.safety = SafetyLayer(self.params, name) if self.params.safety.enabled else None
         self._previous: PlanResult | None = None
         self._shift = 0
+        self._after_ibr_s = 0.0     # last step's work after IBR (s), kept out of its deadline
 
     def reset(self) -> None:
         """Forget warm starts and the previous plan."""
         self.ibr.reset()
+        if self.safety is not None:
+            self.safety.reset()
         self._previous = None
         self._shift = 0
 
@@ -78,6 +87,9 @@ class Planner:
         """Plan one MPC step. Raises InvalidObservation on non-finite input."""
         start = time.perf_counter()
         validate_observation(obs)
+        # Robot-centred, wrapped headings: the same problem, well scaled (safety.py).
+        frame = PlanningFrame(obs)
+        obs = frame.local()
         p = self.params
         x0 = obs.robot_state.copy()
         goal = goal_heading_near(obs.robot_goal, x0)
@@ -90,9 +102,11 @@ class Planner:
         peripheral = constant_velocity_positions(obs.peripheral_states, p.horizon, p.dt)
         ego_walls = wall_rows(obs.walls, p.ego.collision_radius / 2)
         other_walls = wall_rows(obs.walls, p.other.collision_radius / 2)
-        deadline = start + p.max_planning_ms / 1e3 if p.max_planning_ms > 0 else None
+        deadline = start + p.max_planning_ms / 1e3 - self._after_ibr_s \
+            if p.max_planning_ms > 0 else None
         result = self.ibr.solve(x0, goal, humans, human_goals, peripheral, ego_walls,
                                 other_walls, deadline)
+        ibr_done = time.perf_counter()
         diag = PlanDiagnostics(
             qp_stats=result.log.stats, ibr_rounds=result.rounds,
             inconvenience={self.name: float(result.inconvenience[0]),
@@ -102,23 +116,43 @@ class Planner:
         diag.osqp_ms = sum(s.solve_ms for s in diag.qp_stats)
         if result.deadline_hit:
             diag.message = f'deadline: returned IBR round {result.rounds} of {p.ibr_rounds}'
+            if result.skipped_ideals or result.skipped_responses:
+                diag.message += (f' ({result.skipped_ideals} human ideal(s) left as '
+                                 f'straight-line guesses, {result.skipped_responses} human '
+                                 f'response(s) skipped)')
         ego = result.ego
+        if self.safety is not None and ego.ok:
+            ego, report = self.safety.apply(x0, goal, ego, humans,
+                                            [o.states for o in result.others], peripheral,
+                                            ego_walls, result.log)
+            diag.safety = report.action
+            if report.action != 'clear':
+                diag.message = (diag.message + '; ' if diag.message else '') + report.message()
+            diag.osqp_ms = sum(s.solve_ms for s in diag.qp_stats)
         lim = p.limits
         if ego.ok and np.all(np.isfinite(ego.controls)):
             control = dynamics.clip_control(ego.controls[0], lim.omega_max, lim.accel_max)
+            # OSQP meets the control box only to its tolerance (~1e-6): clip the whole plan.
+            box = np.array([lim.omega_max, lim.accel_max])
             out = PlanResult(control=control, robot_states=ego.states,
-                             robot_controls=ego.controls,
+                             robot_controls=np.clip(ego.controls, -box, box),
                              human_states=[o.states for o in result.others],
                              diagnostics=diag, dt=p.dt)
             self._previous, self._shift = out, 0
         else:
             out = self._fallback(x0, diag, [o.states for o in result.others])
-        diag.planning_ms = 1e3 * (time.perf_counter() - start)
+        frame.restore(out)
+        end = time.perf_counter()
+        diag.planning_ms = 1e3 * (end - start)
+        self._after_ibr_s = end - ibr_done
+        if 0 < p.max_planning_ms < diag.planning_ms:
+            diag.message = (diag.message + '; ' if diag.message else '') + \
+                f'over the {p.max_planning_ms:g} ms deadline: {diag.planning_ms:.1f} ms'
         return out
 
     def _fallback(self, x0: np.ndarray, diag: PlanDiagnostics,
                   human_states: list[np.ndarray]) -> PlanResult:
-        """The previous plan shifted by one more step, else braking."""
+        """Return the previous plan shifted by one more step, else braking."""
         p = self.params
         prev = self._previous
         self._shift += 1
@@ -127,12 +161,12 @@ class Planner:
                                   np.zeros((self._shift, 2))])
             diag.mode = 'fallback_shifted'
         else:
-            controls = np.tile(braking_control(x0, p), (p.horizon, 1))
+            controls = braking_controls(x0, p)     # to rest, then stay (never reversing)
             diag.mode = 'fallback_brake'
         lim = p.limits
         controls[0] = dynamics.clip_control(controls[0], lim.omega_max, lim.accel_max)
-        failed = [s.status for s in diag.qp_stats if s.status not in ('solved',
-                                                                       'solved inaccurate')]
+        failed = [s.status for s in diag.qp_stats
+                  if s.status not in ('solved', 'solved inaccurate')]
         diag.message = (diag.message + '; ' if diag.message else '') + \
             f'QP failed ({", ".join(sorted(set(failed))) or "non-finite plan"}): {diag.mode}'
         states = dynamics.rollout(x0, controls, p.dt)

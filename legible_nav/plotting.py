@@ -11,8 +11,8 @@ def plot_episode(result, path: str | Path, title: str | None = None) -> Path:
     """Top-down PNG of an episode: both trajectories, goals, collision discs at closest."""
     import matplotlib
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     from legible_nav.metrics import min_dist
+    import matplotlib.pyplot as plt
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

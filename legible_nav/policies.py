@@ -5,14 +5,16 @@ from __future__ import annotations
 from typing import Any
 
 from legible_nav.interfaces import RobotPolicy
-from legible_nav.params import METHODS, method_preset, with_overrides
+from legible_nav.params import method_preset, METHODS, with_overrides
 from legible_nav.planner import Planner
+
 
 ROBOT_METHODS = METHODS + ('sfm', 'hj')
 
 
 def make_robot_policy(method: str, overrides: dict[str, Any] | None = None) -> RobotPolicy:
-    """Return the policy of a method.
+    """
+    Return the policy of a method.
 
     'ours', 'oc', 'vibr': IBR planner presets, with dotted-key overrides of PlannerParams;
     'sfm', 'hj': the baselines, with overrides as fields of SFMParams / HJParams.

@@ -1,4 +1,5 @@
-"""One agent's trajectory QP with a fixed sparsity pattern, solved by OSQP.
+"""
+One agent's trajectory QP with a fixed sparsity pattern, solved by OSQP.
 
 The QP is the linearisation of paper Problem 2 (follower) or 3 (ideal) about a previous
 iterate. Its pattern depends only on the *shape* (horizon N, number of other agents M, walls W,
@@ -16,17 +17,28 @@ constrained (algorithm.md §1, deviation from the reference).
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
+import signal
 
+from legible_nav import dynamics
+from legible_nav.params import AgentCost, Limits, SolverSettings
 import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from legible_nav import dynamics
-from legible_nav.params import AgentCost, Limits, SolverSettings
 
 INF = np.inf
-# The exact penalty on budget slack: larger than any budget multiplier seen in practice,
-# so the slack is zero whenever the budget can be met, and the QP is never infeasible.
+OSQP_INF = 1e30          # OSQP's infinity: bounds beyond it are treated as absent
+OK_STATUSES = ('solved', 'solved inaccurate')
+# OSQP's initial ADMM step size. Its adaptive estimates on these QPs settle at 0.3-0.8 but
+# rarely differ from its default 0.1 by the factor 5 that triggers an update; starting at
+# 0.3 takes ~40 % fewer iterations over recorded closed-loop QPs (docs/performance.md).
+OSQP_RHO = 0.3
+# The exact penalty on budget slack when the budget is soft: larger than any budget
+# multiplier seen in practice, so the slack is zero whenever the budget can be met. The
+# budget is hard (slack fixed at 0) unless a hard solve fails: a linear cost this large
+# dominates OSQP's cost scaling and makes every solve several times slower, even when the
+# budget is inactive (docs/performance.md).
 BUDGET_SLACK_PENALTY = 1e4
 _A_PATTERN = ((0, 0), (1, 1), (2, 2), (3, 3), (0, 2), (0, 3), (1, 2), (1, 3))
 _B_PATTERN = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (3, 1))
@@ -109,13 +121,24 @@ class TrajectoryQP:
         self.r_dyn, self.r_u, self.r_v = 0, 4 * n_steps, 6 * n_steps
         self.r_col = 7 * n_steps
         self.r_e = self.r_col + m_oth * n_steps
-        self.r_wall = self.r_e + m_oth * n_steps
+        # eps >= 0 rows: redundant when eps has only its quadratic cost (the optimum of
+        # min w eps^2 s.t. eps >= -g is max(0, -g) anyway), so left out; kept when w = 0.
+        self.keep_eps_rows = cost.slack_weight <= 0.0
+        self.r_wall = self.r_e + (m_oth * n_steps if self.keep_eps_rows else 0)
         self.r_s = self.r_wall + w_walls * n_steps
         self.r_b = self.r_s + w_walls * n_steps
         self.m = self.r_b + (2 if shape.budget else 0)
         self._build_pattern()
         self._build_constant_values()
-        self._solver: osqp.OSQP | None = None
+        self._build_value_maps()
+        self._solver: _CompiledSolver | None = None
+        self._osqp: osqp.OSQP | None = None
+        self._last_lam = 0.0
+        self._speed_bounds_v0 = math.nan
+        # warm start bookkeeping: the last linearisation point, answer and OSQP primal
+        self._last_lin: np.ndarray | None = None
+        self._last_states: np.ndarray | None = None
+        self._last_z: np.ndarray | None = None
 
     # ----------------------------------------------------------------- pattern
     def _px(self, t: np.ndarray, i: int) -> np.ndarray:
@@ -146,8 +169,9 @@ class TrajectoryQP:
             cols = np.stack([self._px(tt, 0), self._px(tt, 1),
                              self.oe + mm * n_steps + tt - 1], axis=-1)
             a_ent.add('col', np.repeat(rows[..., None], 3, axis=-1), cols)
-            a_ent.add('e_I', self.r_e + np.arange(m_oth * n_steps),
-                      self.oe + np.arange(m_oth * n_steps))
+            if self.keep_eps_rows:
+                a_ent.add('e_I', self.r_e + np.arange(m_oth * n_steps),
+                          self.oe + np.arange(m_oth * n_steps))
         if w_walls:
             ww, tt = np.meshgrid(np.arange(w_walls), steps, indexing='ij')
             rows = self.r_wall + ww * n_steps + tt - 1
@@ -210,7 +234,7 @@ class TrajectoryQP:
         a_data[b['dyn_B']] = np.tile([0, 0, 0, 0, -self.dt, -self.dt], n_steps)
         a_data[b['u_I']] = 1.0
         a_data[b['v_I']] = 1.0
-        if self.M:
+        if self.M and self.keep_eps_rows:
             a_data[b['e_I']] = 1.0
         if self.W:
             a_data[b['s_I']] = 1.0
@@ -234,93 +258,260 @@ class TrajectoryQP:
         if self.shape.budget:
             self.q[self.ob] = BUDGET_SLACK_PENALTY
 
+    # ------------------------------------------------------------- value maps
+    def _build_value_maps(self) -> None:
+        """
+        Build fixed maps from the per-solve data straight into OSQP's CSC value arrays.
+
+        Every solve writes only the entries that change, through precomputed positions, into
+        arrays already in CSC order (no permutation, no allocation). Positions that have no
+        pattern entry (the A block of step 0, whose state is the constant x_0; the budget
+        gradient's unused components) point at one extra dump slot past the end.
+        """
+        n_steps, m_oth, w_walls = self.N, self.M, self.W
+        count = self.a_entries.count
+        dump = count
+        pos = np.empty(count, np.int64)
+        pos[self.a_perm] = np.arange(count)
+        blk = self.a_entries.blocks
+        # Dynamics: displacement derivatives in the layout of _stack_dynamics, (4, N, 2) for
+        # (dz, dz/dv, dz/domega, dz/da) x (real, imag); the A entries of step 0 do not exist.
+        dyn_a = np.full((n_steps, 8), dump, np.int64)
+        dyn_a[1:] = pos[blk['dyn_A']].reshape(n_steps - 1, 8)
+        dyn_b = pos[blk['dyn_B']].reshape(n_steps, 6)
+        a_col = {p: i for i, p in enumerate(_A_PATTERN)}
+        b_col = {p: i for i, p in enumerate(_B_PATTERN)}
+        self.pos_dyn = np.stack([
+            np.stack([dyn_a[:, a_col[(1, 2)]], dyn_a[:, a_col[(0, 2)]]], -1),   # dz
+            np.stack([dyn_a[:, a_col[(0, 3)]], dyn_a[:, a_col[(1, 3)]]], -1),   # dz/dv
+            np.stack([dyn_b[:, b_col[(0, 0)]], dyn_b[:, b_col[(1, 0)]]], -1),   # dz/domega
+            np.stack([dyn_b[:, b_col[(0, 1)]], dyn_b[:, b_col[(1, 1)]]], -1)])  # dz/da
+        # A holds -A_t and -B_t; d(px)/dtheta = -Im dz, so that one entry keeps its sign.
+        self.sign_dyn = -np.ones((4, n_steps, 2))
+        self.sign_dyn[0, :, 1] = 1.0
+        if m_oth:
+            self.pos_col = pos[blk['col']].reshape(m_oth, n_steps, 3).copy()
+            self.col_coef = np.empty((m_oth, n_steps, 3))
+        if w_walls:
+            self.pos_wall = pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., :2].copy()
+        if self.shape.budget:
+            grid = np.full((n_steps + 1, 4), dump, np.int64)
+            bud = pos[blk['budget']]
+            grid[1:, [0, 1, 3]] = bud[:3 * n_steps].reshape(n_steps, 3)
+            grid[n_steps, 2] = bud[3 * n_steps]
+            self.pos_budget = grid
+            # The Hessian of c over all of x_0..x_N (x_0 enters the first differences).
+            full = np.zeros((4 * (n_steps + 1), 4 * (n_steps + 1)))
+            w1, w2, w3 = self.cost.inconvenience_weights
+            for t in range(n_steps):               # w1 |p_{t+1} - p_t|^2
+                for i in (0, 1):
+                    a_i, b_i = 4 * t + i, 4 * (t + 1) + i
+                    full[a_i, a_i] += 2 * w1
+                    full[b_i, b_i] += 2 * w1
+                    full[a_i, b_i] -= 2 * w1
+                    full[b_i, a_i] -= 2 * w1
+            for t in range(n_steps - 1):           # w2 (v_{t+1} - v_t)^2
+                a_i, b_i = 4 * t + 3, 4 * (t + 1) + 3
+                full[a_i, a_i] += 2 * w2
+                full[b_i, b_i] += 2 * w2
+                full[a_i, b_i] -= 2 * w2
+                full[b_i, a_i] -= 2 * w2
+            for i in range(4):                     # w3 |x_N - g|^2
+                full[4 * n_steps + i, 4 * n_steps + i] += 2 * w3
+            self.hess_full = full
+            self.hess_dense = np.ascontiguousarray(full[4:, 4:])    # over x_1..x_N
+            self.pos_budget_flat = grid.ravel()
+        self.ax_work = np.append(self.a_data[self.a_perm], 0.0)
+        self.ax = self.ax_work[:count]
+        self.ax_work[pos[blk['dyn_A']].reshape(n_steps - 1, 8)[:, :4]] = -1.0   # -I of A_t
+        if self.shape.budget:
+            self.pos_budget_slack = pos[blk['budget']][-1]
+            self.ax_work[self.pos_budget_slack] = -1.0
+            self._budget_scale = 1.0
+        if w_walls:
+            self.ax_work[pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., 2]] = 1.0
+        self.lo[:4 * n_steps] = 0.0      # theta and v rows of c_t stay 0 for t >= 1
+        self.hi[:4 * n_steps] = 0.0
+        self.px_base = self.p_base[self.p_perm]
+        self.px_hess = self.p_hess[self.p_perm]
+        self.reach = self.limits.accel_max * self.dt * np.arange(1, n_steps + 1)
+        self.u_max = np.array([self.limits.omega_max, self.limits.accel_max])
+        self.u_min = -self.u_max
+        self.goal_cols = (self._px(n_steps, 0), self._px(n_steps, 1))
+        self.lo[self.lo == -INF] = -OSQP_INF
+        self.hi[self.hi == INF] = OSQP_INF
+        # q, l, u and the A values live in one buffer, so one sum checks them all for
+        # NaN/inf before they reach OSQP (with every bound at most +-OSQP_INF, the sum of
+        # finite data stays finite).
+        sizes = (self.n, self.m, self.m, count + 1)
+        buffer = np.empty(sum(sizes))
+        ends = np.cumsum(sizes)
+        self.q = self._into(buffer, ends[0] - sizes[0], self.q)
+        self.lo = self._into(buffer, ends[1] - sizes[1], self.lo)
+        self.hi = self._into(buffer, ends[2] - sizes[2], self.hi)
+        self.ax_work = self._into(buffer, ends[3] - sizes[3], self.ax_work)
+        self.ax = self.ax_work[:count]
+        self._buffer = buffer
+
+    @staticmethod
+    def _into(buffer: np.ndarray, start: int, values: np.ndarray) -> np.ndarray:
+        """Copy values into buffer[start:...] and return that view."""
+        view = buffer[start:start + values.size]
+        view[:] = values
+        return view
+
     # ------------------------------------------------------------------- solve
     def solve(self, x0: np.ndarray, goal: np.ndarray, lin_states: np.ndarray,
               lin_controls: np.ndarray, others: np.ndarray, walls: np.ndarray,
               budget: float | None = None, budget_lin: np.ndarray | None = None,
-              budget_multiplier: float = 0.0) -> QPSolution:
-        """Solve the QP linearised about (lin_states, lin_controls).
+              budget_multiplier: float = 0.0, soft_budget: bool = False) -> QPSolution:
+        """
+        Solve the QP linearised about (lin_states, lin_controls).
 
         x0 (4,): measured state. goal (3,): [gx, gy, heading]. lin_states (N+1, 4) with row 0
         equal to x0; lin_controls (N, 2). others (M, N+1, 2): the other agents' planned
         positions. walls (W, 3): rows [nx, ny, b] meaning n . p >= b. budget: the bound on
         the convenience c; budget_lin (N+1, 4): the states the budget row is linearised at;
         budget_multiplier: the current estimate of its Lagrange multiplier (SQP Hessian term).
+        soft_budget: let the budget slack (exact penalty BUDGET_SLACK_PENALTY) take up a
+        budget that cannot be met; else the budget row is a hard constraint.
+
+        The returned plan satisfies the linearised dynamics and the control box exactly (to
+        rounding), whatever OSQP's tolerance: its controls are OSQP's, clipped to the box (and
+        to the speed bounds' reach), and its states their exact linear rollout.
         """
         n_steps = self.N
         c = self.cost
         lam = float(budget_multiplier) if self.shape.budget else 0.0
-        f_next, a_mat, b_mat = dynamics.linearize(lin_states[:-1], lin_controls, self.dt)
-        a_data = self.a_data
-        blk = self.a_entries.blocks
-        ai = [p[0] for p in _A_PATTERN]
-        aj = [p[1] for p in _A_PATTERN]
-        a_data[blk['dyn_A']] = -a_mat[1:, ai, aj].ravel()
-        bi = [p[0] for p in _B_PATTERN]
-        bk = [p[1] for p in _B_PATTERN]
-        a_data[blk['dyn_B']] = -b_mat[:, bi, bk].ravel()
-        # c_t = f(xbar_t, ubar_t) - A_t xbar_t - B_t ubar_t; x_0 = xbar_0 is a constant.
-        rhs = (f_next - np.einsum('tij,tj->ti', b_mat, lin_controls))
-        rhs[1:] -= np.einsum('tij,tj->ti', a_mat[1:], lin_states[1:-1])
-        lo, hi = self.lo, self.hi
-        lo[:4 * n_steps] = rhs.ravel()
-        hi[:4 * n_steps] = rhs.ravel()
-        lim = self.limits
-        reach = lim.accel_max * self.dt * np.arange(1, n_steps + 1)
-        v0 = float(x0[3])
-        # Speed bounds on future states, loosened to what the limits can reach from a
-        # measured speed outside them (so a noisy x_0 never makes the QP infeasible).
-        lo[self.r_v:self.r_col] = np.minimum(lim.v_min, v0 + reach)
-        hi[self.r_v:self.r_col] = np.maximum(lim.v_max, v0 - reach)
+        ax_work, lo, hi, q = self.ax_work, self.lo, self.hi, self.q
+        nx = 4 * n_steps
 
-        pos = lin_states[1:, :2]
+        # Dynamics rows x_{t+1} - A_t x_t - B_t u_t = c_t (x_0 = xbar_0 moves to the right).
+        th, v = lin_states[:-1, 2], lin_states[:-1, 3]
+        om, acc = lin_controls[:, 0], lin_controls[:, 1]
+        parts = dynamics.linearize_parts(th, v, om, acc, self.dt)
+        self._lin = (lin_states, lin_controls, parts)
+        ax_work[self.pos_dyn] = self.sign_dyn * parts.view(float).reshape(4, n_steps, 2)
+        # c_t = f - A xbar - B ubar; only its position part is nonzero (theta and v are
+        # linear): the displacement minus its first-order terms. For t = 0, x_0 = xbar_0
+        # is a constant and moves to the right-hand side.
+        rhs = parts[0] * (1.0 - 1j * th) - parts[1] * v - parts[2] * om - parts[3] * acc
+        rhs[0] += complex(lin_states[0, 0], lin_states[0, 1]) + 1j * parts[0, 0] * th[0] \
+            + parts[1, 0] * v[0]
+        lo[0:nx:4] = rhs.real
+        lo[1:nx:4] = rhs.imag
+        lo[2], lo[3] = lin_states[0, 2], lin_states[0, 3]
+        hi[:nx] = lo[:nx]
+        v0 = float(x0[3])
+        if v0 != self._speed_bounds_v0:
+            # Speed bounds on future states, loosened to what the limits can reach from a
+            # measured speed outside them (so a noisy x_0 never makes the QP infeasible).
+            lim = self.limits
+            lo[self.r_v:self.r_col] = np.minimum(lim.v_min, v0 + self.reach)
+            hi[self.r_v:self.r_col] = np.maximum(lim.v_max, v0 - self.reach)
+            self._speed_bounds_v0 = v0
+
         if self.M:
             r2 = c.collision_radius ** 2
-            diff = pos[None, :, :] - others[:, 1:, :]           # (M, N, 2)
-            dist = np.hypot(diff[..., 0], diff[..., 1])
-            close = dist < 1e-6
-            if np.any(close):
+            oth = others[:, 1:, :]
+            diff = lin_states[None, 1:, :2] - oth                  # (M, N, 2)
+            dist2 = np.einsum('mtk,mtk->mt', diff, diff)
+            close = dist2 < 1e-12
+            if close.any():
                 # Guard p_bar = p_j: linearise at a point 1 mm to the agent's left instead.
-                th = lin_states[1:, 2]
-                left = np.stack([-np.sin(th), np.cos(th)], -1) * 1e-3
+                th1 = lin_states[1:, 2]
+                left = np.stack([-np.sin(th1), np.cos(th1)], -1) * 1e-3
                 diff = np.where(close[..., None], left[None], diff)
-            grad = 2 * diff
-            coef = np.concatenate([grad, np.ones(grad.shape[:2] + (1,))], axis=-1)
-            a_data[blk['col']] = coef.ravel()
-            lin_pt = others[:, 1:, :] + diff
-            lo[self.r_col:self.r_e] = (r2 - np.sum(diff * diff, -1)
-                                       + np.sum(grad * lin_pt, -1)).ravel()
+                dist2 = np.einsum('mtk,mtk->mt', diff, diff)
+            # Row (m, t): 2 d . p + eps >= g linearised at p_bar = o + d, i.e.
+            # r^2 - |d|^2 + 2 d . p_bar = r^2 + |d|^2 + 2 d . o. Each row is divided by
+            # max(1, 2 |d|) (an exact rescaling): OSQP equilibrates only at set-up, and rows
+            # whose scale changes from solve to solve (|d| from 50 m to 0.5 m) otherwise cost
+            # accuracy at a given tolerance (docs/performance.md).
+            scale = 1.0 / np.maximum(1.0, 2.0 * np.sqrt(dist2))
+            coef = self.col_coef
+            np.multiply(diff, (2.0 * scale)[..., None], out=coef[..., :2])
+            coef[..., 2] = scale
+            ax_work[self.pos_col] = coef
+            lo[self.r_col:self.r_e] = ((r2 + dist2 + 2.0 * np.einsum('mtk,mtk->mt', diff, oth))
+                                       * scale).ravel()
         if self.W:
-            coef = np.concatenate([np.repeat(walls[:, None, :2], n_steps, axis=1),
-                                   np.ones((self.W, n_steps, 1))], axis=-1)
-            a_data[blk['wall']] = coef.ravel()
+            ax_work[self.pos_wall] = walls[:, None, :2]
             lo[self.r_wall:self.r_s] = np.repeat(walls[:, 2], n_steps)
 
-        q = self.q
         beta = c.trust_weight
-        q[:4 * n_steps] = -2 * beta * lin_states[1:].ravel()
-        q[self.ou:self.oe] = -2 * beta * lin_controls.ravel()
-        q[self._px(n_steps, 0)] -= 2 * c.goal_weights[0] * goal[0]
-        q[self._px(n_steps, 1)] -= 2 * c.goal_weights[1] * goal[1]
+        np.multiply(lin_states[1:], -2.0 * beta, out=q[:nx].reshape(n_steps, 4))
+        np.multiply(lin_controls, -2.0 * beta, out=q[self.ou:self.oe].reshape(n_steps, 2))
+        q[self.goal_cols[0]] -= 2 * c.goal_weights[0] * goal[0]
+        q[self.goal_cols[1]] -= 2 * c.goal_weights[1] * goal[1]
         if self.shape.budget:
             assert budget is not None and budget_lin is not None
-            g4 = np.array([goal[0], goal[1], goal[2], 0.0])
-            val, grad = convenience_and_gradient(budget_lin, g4, c.inconvenience_weights)
-            a_data[blk['budget']] = np.concatenate(
-                [grad[1:, [0, 1, 3]].ravel(), [grad[-1, 2], -1.0]])
-            hi[self.r_b] = budget - val + float(np.sum(grad[1:] * budget_lin[1:]))
+            # c is quadratic in the states: c = x'Hx/2 + b'x + w3 |g|^2 with b = -2 w3 g at
+            # x_N, so its value and gradient at budget_lin take one matrix product.
+            w3 = c.inconvenience_weights[2]
+            x_flat = budget_lin.ravel()
+            grad = self.hess_full @ x_flat
+            gx, gy, gth = float(goal[0]), float(goal[1]), float(goal[2])
+            val = (0.5 * float(x_flat @ grad)
+                   - 2 * w3 * (gx * x_flat[-4] + gy * x_flat[-3] + gth * x_flat[-2])
+                   + w3 * (gx * gx + gy * gy + gth * gth))
+            grad[-4] -= 2 * w3 * gx
+            grad[-3] -= 2 * w3 * gy
+            grad[-2] -= 2 * w3 * gth
+            # The row grad . x - slack <= bound, divided by max(1, |grad|_inf) (exact, as
+            # the collision rows); its dual is scaled back in _unpack.
+            inner = grad[4:]
+            scale = 1.0 / max(1.0, float(np.abs(inner).max()))
+            self._budget_scale = scale
+            ax_work[self.pos_budget_flat] = grad * scale
+            ax_work[self.pos_budget_slack] = -scale
+            q[self.ob] = BUDGET_SLACK_PENALTY if soft_budget else 0.0
+            hi[self.r_b + 1] = OSQP_INF if soft_budget else 0.0
+            hi[self.r_b] = (budget - val + float(inner @ x_flat[4:])) * scale
             if lam > 0:
-                hz = hessian_times(budget_lin, self.hess_diag, self.hess_off)
-                q[:4 * n_steps] -= lam * hz[1:].ravel()
-        p_data = self.p_base + lam * self.p_hess if lam > 0 else self.p_base
-        px = p_data[self.p_perm]
-        ax = a_data[self.a_perm]
+                q[:nx] -= lam * (self.hess_dense @ x_flat[4:])
+        px = self.px_base + lam * self.px_hess if lam > 0 else self.px_base
+        # NaN/inf must never reach OSQP: it rejects such an update but keeps a broken KKT
+        # factorisation that fails every later solve. A sum is finite iff every entry is.
+        if not math.isfinite(float(self._buffer.sum()) + lam):
+            return self._failed(x0, 'non-finite problem data')
         if self._solver is None:
-            self._setup(px, ax)
+            self._setup(px, self.ax)
+            self._last_lam = lam
         else:
-            self._solver.update(q=q, l=lo, u=hi, Px=px, Ax=ax)
-        res = self._solver.solve(raise_error=False)
-        return self._unpack(res, x0)
+            self._solver.update_data_vec(q, lo, hi)
+            self._solver.update_data_mat(P_x=px if lam != self._last_lam else None,
+                                         P_i=None, A_x=self.ax, A_i=None)
+            self._last_lam = lam
+            if lin_states is not self._last_states and lin_states is not self._last_lin \
+                    and self._last_z is not None:
+                # A new linearisation point that is not this QP's last answer (the first
+                # solve of an MPC step, or a plan from another QP): start ADMM there; the
+                # trust region keeps the answer near it (~15 % fewer iterations there).
+                start = self._last_z.copy()      # (its slack part backs the last answer)
+                start[:nx] = lin_states[1:].ravel()
+                start[self.ou:self.oe] = lin_controls.ravel()
+                self._solver.warm_start(start)
+        self._last_lin = lin_states
+        self._solver.solve()
+        sol = self._unpack(self._solver, x0)
+        self._last_states = sol.states
+        if sol.status not in OK_STATUSES:
+            # After a failure OSQP's warm start (or factorisation) may be unusable: set up
+            # afresh at the next solve, so one bad step never poisons the later ones.
+            self._solver = None
+        return sol
+
+    def _failed(self, x0: np.ndarray, status: str) -> QPSolution:
+        """Return a solve refused before OSQP: NaN plan, the reason as its status."""
+        n_steps = self.N
+        states = np.full((n_steps + 1, 4), np.nan)
+        states[0] = x0
+        return QPSolution(states=states, controls=np.full((n_steps, 2), np.nan),
+                          collision_slack=np.full((self.M, n_steps), np.nan),
+                          wall_slack=np.full((self.W, n_steps), np.nan),
+                          budget_slack=0.0, budget_dual=0.0, status=status, iterations=0,
+                          solve_ms=0.0)
 
     def _setup(self, px: np.ndarray, ax: np.ndarray) -> None:
         p_mat = sp.csc_matrix((px, self.p_indices, self.p_indptr), shape=(self.n, self.n))
@@ -331,45 +522,195 @@ class TrajectoryQP:
         solver.setup(p_mat, self.q, a_mat, self.lo, self.hi, verbose=False,
                      eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
                      check_termination=s.check_termination, polishing=s.polishing,
-                     warm_starting=True, eps_prim_inf=1e-6, eps_dual_inf=1e-6)
-        self._solver = solver
+                     warm_starting=True, eps_prim_inf=1e-6, eps_dual_inf=1e-6, rho=OSQP_RHO)
+        self._osqp = solver
+        # The compiled solver behind the Python wrapper: its update/solve calls skip the
+        # wrapper's per-call checks and result objects (~0.05 ms per QP, a tenth of a QP).
+        self._solver = _CompiledSolver(solver)
 
-    def _unpack(self, res, x0: np.ndarray) -> QPSolution:
+    def _unpack(self, solver: '_CompiledSolver', x0: np.ndarray) -> QPSolution:
         n_steps = self.N
-        status = str(res.info.status)
-        z = res.x
-        ok = z is not None and np.all(np.isfinite(z)) and status in (
-            'solved', 'solved inaccurate')
+        info = solver.info
+        status = str(info.status)
+        if status == 'interrupted':
+            # OSQP's own SIGINT handler, active during a solve, took a Ctrl-C meant for the
+            # program; OSQP has put the program's handler back, so hand the signal on
+            # (KeyboardInterrupt in plain Python, shutdown in a ROS node).
+            signal.raise_signal(signal.SIGINT)
+        z = solver.solution.x
+        self._last_z = z
+        # (a sum is finite iff every entry is: solutions are far below overflow)
+        ok = status in OK_STATUSES and z is not None and math.isfinite(float(z.sum()))
         if not ok:
+            self._last_z = None         # never a warm start
             z = np.full(self.n, np.nan)
-        states = np.empty((n_steps + 1, 4))
-        states[0] = x0
-        states[1:] = z[:4 * n_steps].reshape(n_steps, 4)
-        controls = z[self.ou:self.oe].reshape(n_steps, 2)
+            if status in OK_STATUSES:
+                status = 'non-finite solution'
+        if ok:
+            states, controls = self._exact_plan(x0, z[self.ou:self.oe].reshape(n_steps, 2))
+        else:
+            states = np.empty((n_steps + 1, 4))
+            states[0] = x0
+            states[1:] = z[:4 * n_steps].reshape(n_steps, 4)
+            controls = z[self.ou:self.oe].reshape(n_steps, 2)
         budget_slack = float(z[self.ob]) if self.shape.budget else 0.0
         dual = 0.0
         if self.shape.budget and ok:
-            dual = max(float(res.y[self.r_b]), 0.0)
-        return QPSolution(states=states, controls=controls.copy(),
-                          collision_slack=z[self.oe:self.os].reshape(self.M, n_steps).copy(),
-                          wall_slack=z[self.os:self.ob].reshape(self.W, n_steps).copy(),
+            dual = max(float(solver.solution.y[self.r_b]) * self._budget_scale, 0.0)
+        return QPSolution(states=states, controls=controls,
+                          collision_slack=z[self.oe:self.os].reshape(self.M, n_steps),
+                          wall_slack=z[self.os:self.ob].reshape(self.W, n_steps),
                           budget_slack=budget_slack, budget_dual=dual, status=status,
-                          iterations=int(res.info.iter), solve_ms=1e3 * res.info.solve_time)
+                          iterations=int(info.iter), solve_ms=1e3 * info.run_time)
+
+    def _exact_plan(self, x0: np.ndarray, controls: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Make OSQP's controls exactly feasible, and roll them out (linearised, exactly).
+
+        ADMM meets constraints only to its tolerance; the plan handed on must meet the box
+        and the linearised dynamics exactly. theta and v are linear in the controls
+        (cumulative sums); the position increments are the linearised displacements.
+        """
+        lin_states, lin_controls, parts = self._lin
+        dt = self.dt
+        u = np.minimum(np.maximum(controls, self.u_min), self.u_max)
+        base = lin_states[0]
+        # theta and v: x_0 plus dt times the cumulative controls, (N, 2) at once
+        th_v = u.cumsum(axis=0)
+        th_v *= dt
+        th_v += base[2:]
+        v = th_v[:, 1]
+        v_lo, v_hi = self.lo[self.r_v:self.r_col], self.hi[self.r_v:self.r_col]
+        clipped = np.minimum(np.maximum(v, v_lo), v_hi)
+        if (clipped != v).any():
+            # The speed rows too were met only to tolerance: clip the speeds into their
+            # bounds and take the accelerations between them. Clipping is 1-Lipschitz and
+            # the bounds move by at most accel_max dt per step, so these stay in the box.
+            accel = np.empty(self.N)
+            accel[0] = clipped[0] - base[3]
+            accel[1:] = clipped[1:] - clipped[:-1]
+            accel *= 1.0 / dt
+            u[:, 1] = np.minimum(np.maximum(accel, -self.limits.accel_max),
+                                 self.limits.accel_max)
+            v = u[:, 1].cumsum()
+            v *= dt
+            v += base[3]
+            th_v[:, 1] = v
+        states = np.empty((self.N + 1, 4))
+        states[1:, 2:] = th_v
+        # deviations from the linearisation point, t = 0..N-1: (theta, v, omega, a); x_0 is
+        # the linearisation point's own row 0, so its state deviation is zero
+        dev = np.empty((self.N, 4))
+        dev[0, :2] = 0.0
+        np.subtract(th_v[:-1], lin_states[1:-1, 2:], out=dev[1:, :2])
+        np.subtract(u, lin_controls, out=dev[:, 2:])
+        # position step: dz + (i dz, dz/dv, dz/domega, dz/da) . deviation
+        step = (parts_rot(parts) * dev.T).sum(axis=0)
+        step += parts[0]
+        pos = step.cumsum()
+        pos += complex(base[0], base[1])
+        states[1:, 0] = pos.real
+        states[1:, 1] = pos.imag
+        states[0] = x0
+        return states, u
+
+
+def parts_rot(parts: np.ndarray) -> np.ndarray:
+    """(i dz, dz/dv, dz/domega, dz/da): the derivatives of the position step, (4, N)."""
+    out = parts.copy()
+    out[0] *= 1j
+    return out
+
+
+class _CompiledSolver:
+    """
+    OSQP's compiled solver object, or the Python wrapper where that is not exposed.
+
+    Both offer update_data_vec, update_data_mat, solve, info and solution; the Python
+    wrapper of osqp 1.x keeps the compiled one as ``_solver``.
+    """
+
+    def __init__(self, wrapper: osqp.OSQP) -> None:
+        inner = getattr(wrapper, '_solver', None)
+        self._inner = inner if inner is not None and hasattr(inner, 'update_data_mat') \
+            else None
+        self._wrapper = wrapper
+
+    def update_data_vec(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        if self._inner is not None:
+            self._inner.update_data_vec(q=q, l=lower, u=upper)
+        else:
+            self._wrapper.update(q=q, l=lower, u=upper)
+
+    def update_data_mat(self, P_x, P_i, A_x, A_i) -> None:   # noqa: N803 (OSQP's names)
+        if self._inner is not None:
+            self._inner.update_data_mat(P_x=P_x, P_i=P_i, A_x=A_x, A_i=A_i)
+        elif P_x is not None:
+            self._wrapper.update(Px=P_x, Ax=A_x)
+        else:
+            self._wrapper.update(Ax=A_x)
+
+    def warm_start(self, x: np.ndarray) -> None:
+        """Start the next solve at primal x (the duals stay those of the last solve)."""
+        if self._inner is not None:
+            self._inner.warm_start(x, None)
+        else:
+            self._wrapper.warm_start(x=x)
+
+    def solve(self) -> None:
+        if self._inner is not None:
+            self._inner.solve()
+        else:
+            res = self._wrapper.solve(raise_error=False)
+            self.info, self.solution = res.info, res
+
+    @property
+    def info(self):
+        return self._inner.info if self._inner is not None else self._info
+
+    @info.setter
+    def info(self, value) -> None:
+        self._info = value
+
+    @property
+    def solution(self):
+        return self._inner.solution if self._inner is not None else self._solution
+
+    @solution.setter
+    def solution(self, value) -> None:
+        self._solution = value
 
 
 # ------------------------------------------------------------ the convenience c
 def convenience(states: np.ndarray, goal4: np.ndarray,
                 weights: tuple[float, float, float]) -> float:
-    """c(tau) of algorithm.md §3 for states x_0..x_N.
+    """
+    Return c(tau) of algorithm.md §3 for states x_0..x_N.
 
     c = w1 sum ||p_{t+1} - p_t||^2 + w2 sum_{t<=N-2} (v_{t+1} - v_t)^2 + w3 ||x_N - g||^2,
     g = [gx, gy, heading, 0].
     """
-    w1, w2, w3 = weights
-    dp = np.diff(states[:, :2], axis=0)
-    dv = np.diff(states[:-1, 3])
+    step = states[1:] - states[:-1]
     err = states[-1] - goal4
-    return float(w1 * np.sum(dp * dp) + w2 * np.sum(dv * dv) + w3 * np.sum(err * err))
+    mask = _convenience_weights(len(step), weights)
+    return float(np.vdot(step * step, mask) + weights[2] * (err @ err))
+
+
+_CONVENIENCE_WEIGHTS: dict[tuple[int, tuple[float, float, float]], np.ndarray] = {}
+
+
+def _convenience_weights(n_steps: int, weights: tuple[float, float, float]) -> np.ndarray:
+    """(N, 4) weights of the squared steps in c: w1 on positions, w2 on v except the last."""
+    key = (n_steps, tuple(weights))
+    mask = _CONVENIENCE_WEIGHTS.get(key)
+    if mask is None:
+        mask = np.zeros((n_steps, 4))
+        mask[:, :2] = weights[0]
+        mask[:-1, 3] = weights[1]
+        if len(_CONVENIENCE_WEIGHTS) < 256:
+            _CONVENIENCE_WEIGHTS[key] = mask
+    return mask
 
 
 def convenience_and_gradient(states: np.ndarray, goal4: np.ndarray,
@@ -377,23 +718,29 @@ def convenience_and_gradient(states: np.ndarray, goal4: np.ndarray,
                              ) -> tuple[float, np.ndarray]:
     """c(tau) and dc/dx_t for t = 0..N (row 0 is unused: x_0 is fixed)."""
     w1, w2, w3 = weights
-    grad = np.zeros_like(states)
-    dp = np.diff(states[:, :2], axis=0)              # p_{t+1} - p_t, t = 0..N-1
-    grad[1:, :2] += 2 * w1 * dp
-    grad[:-1, :2] -= 2 * w1 * dp
-    dv = np.diff(states[:-1, 3])                     # v_{t+1} - v_t, t = 0..N-2
-    grad[1:-1, 3] += 2 * w2 * dv
-    grad[:-2, 3] -= 2 * w2 * dv
+    step = states[1:] - states[:-1]                  # x_{t+1} - x_t, t = 0..N-1
+    sq = step * step
     err = states[-1] - goal4
-    grad[-1] += 2 * w3 * err
-    value = float(w1 * np.sum(dp * dp) + w2 * np.sum(dv * dv) + w3 * np.sum(err * err))
+    value = float(w1 * sq[:, :2].sum() + w2 * sq[:-1, 3].sum() + w3 * (err @ err))
+    grad = np.zeros_like(states)
+    g_pos = (2 * w1) * step[:, :2]
+    grad[1:, :2] = g_pos
+    grad[:-1, :2] -= g_pos
+    g_v = (2 * w2) * step[:-1, 3]                    # v_{t+1} - v_t, t = 0..N-2
+    grad[1:-1, 3] = g_v
+    grad[:-2, 3] -= g_v
+    grad[-1] += (2 * w3) * err
     return value, grad
 
 
 def budget_hessian(n_steps: int, weights: tuple[float, float, float]
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Hessian of c over x_1..x_N: diagonal (N, 4) and the off-diagonal entries in the
-    order of the 'budget_off' pattern block (px_t-px_{t+1}, py_t-py_{t+1}, v_t-v_{t+1})."""
+    """
+    Return the Hessian of c over x_1..x_N: its diagonal and off-diagonal entries.
+
+    The diagonal as (N, 4), the off-diagonal entries in the order of the 'budget_off'
+    pattern block (px_t-px_{t+1}, py_t-py_{t+1}, v_t-v_{t+1}).
+    """
     w1, w2, w3 = weights
     diag = np.zeros((n_steps, 4))
     t = np.arange(1, n_steps + 1)

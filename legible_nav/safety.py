@@ -34,6 +34,7 @@ from legible_nav.params import PlannerParams
 from legible_nav.trajopt import AgentOptimizer, SolveLog, Trajectory
 import numpy as np
 
+
 # Largest distances (m) from the robot of its goal and of the other agents and their goals
 # the planner accepts: far beyond any 2.5 s interaction, and small enough that every QP (the
 # modelled humans' too, which are solved in the robot-centred frame) stays well scaled.

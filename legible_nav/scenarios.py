@@ -1,4 +1,5 @@
-"""Scenarios: the paper's 199-run head-on set and user scenario files (YAML).
+"""
+Scenarios: the paper's 199-run head-on set and user scenario files (YAML).
 
 A scenario file::
 
@@ -18,15 +19,15 @@ heading is used, as in the reference (the budget's goal term g = [gx, gy, theta_
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 from typing import Any
 
+from legible_nav.interfaces import Wall
 import numpy as np
 import yaml
 
-from legible_nav.interfaces import Wall
 
 HEAD_ON_RUNS = 199
 
@@ -75,7 +76,7 @@ class Scenario:
             raise ValueError(f'goal_tolerance must be >= 0 m, got {self.goal_tolerance}')
 
     def to_dict(self) -> dict[str, Any]:
-        """The scenario in the YAML file's form."""
+        """Return the scenario in the YAML file's form."""
         return {
             'name': self.name, 'duration': self.duration, 'goal_tolerance': self.goal_tolerance,
             'robot': {'start': list(self.robot.start), 'goal': list(self.robot.goal)},
@@ -87,7 +88,8 @@ class Scenario:
 
 
 def head_on_angle(index: int) -> float:
-    """Rotation of the robot's start-goal segment for head-on run ``index`` (0..198).
+    """
+    Rotation of the robot's start-goal segment for head-on run ``index`` (0..198).
 
     The order is that of the reference CSV: index 0..99 is k = 0..99, index 100..198 is
     k = -99..-1, with theta_k = k pi / 400.
@@ -99,7 +101,7 @@ def head_on_angle(index: int) -> float:
 
 
 def head_on(index: int) -> Scenario:
-    """The paper's head-on run: human from [10, 0, pi, 0] to [0, 0], robot rotated."""
+    """Return the paper's head-on run: human [10, 0, pi, 0] to [0, 0], robot rotated."""
     th = head_on_angle(index)
     robot = AgentSpec.make([5 - 5 * math.cos(th), -5 * math.sin(th), th, 0.0],
                            [5 + 5 * math.cos(th), 5 * math.sin(th)])

@@ -1,4 +1,5 @@
-"""Closed-loop episodes: every agent plans from the same measured states each step.
+"""
+Closed-loop episodes: every agent plans from the same measured states each step.
 
 ``World`` holds the true states and integrates them with the exact DEU step; the in-process
 ``run_episode`` and the ROS ``simulator`` node both drive it, so a lockstep ROS run repeats an
@@ -10,16 +11,16 @@ documented deviation), then every agent takes one exact step.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
-
-import numpy as np
+import time
 
 from legible_nav import dynamics
 from legible_nav.humans import HumanPolicy, make_human
 from legible_nav.interfaces import Observation, PlanResult, RobotPolicy
 from legible_nav.params import Limits
 from legible_nav.scenarios import Scenario
+import numpy as np
+
 
 TELEOP = 'teleop'
 DEFAULT_NOISE = 0.05
@@ -80,11 +81,11 @@ class World:
 
     @property
     def time(self) -> float:
-        """Simulated time (s)."""
+        """Return the simulated time in seconds."""
         return self.steps * self.dt
 
     def robot_observation(self) -> Observation:
-        """What the robot measures: every true state, the humans' goals, the walls."""
+        """Return what the robot measures: every true state, the humans' goals, the walls."""
         return Observation(robot_state=self.robot.copy(), robot_goal=self.robot_goal.copy(),
                            human_states=self.human.copy(), human_goals=self.human_goals.copy(),
                            peripheral_states=self.peripheral.copy(),
@@ -101,8 +102,12 @@ class World:
                            peripheral_states=self.peripheral.copy(), walls=self.scenario.walls)
 
     def human_controls(self, external: dict[int, np.ndarray] | None = None) -> np.ndarray:
-        """Every human's control for this step: simulated ones plan (with noise), teleop
-        ones take ``external[i]`` (zero when absent)."""
+        """
+        Return every human's control for this step.
+
+        Simulated humans plan (with noise); teleoperated ones take ``external[i]`` (zero
+        when absent).
+        """
         lim = self.limits
         out = np.zeros((len(self.human), 2))
         for i, policy in enumerate(self.humans):
@@ -114,6 +119,19 @@ class World:
                     u = u * (1.0 + self.noise * self.rng.standard_normal(2))
             out[i] = dynamics.clip_control(u, lim.omega_max, lim.accel_max)
         return out
+
+    def velocity_command_control(self, v_cmd: float, omega_cmd: float, v: float) -> np.ndarray:
+        """
+        Return [omega, a] with which a base tracks (v_cmd, omega_cmd) for a step from v.
+
+        a = (v_cmd - v) / dt and omega = omega_cmd, clipped to the limits. The ROS simulator
+        applies cmd_vel this way and run_episode applies a policy's unicycle_command() this
+        way, so a lockstep ROS run and an in-process run are the same computation to the last
+        bit (the closed loop amplifies 1e-16 differences into visibly different episodes).
+        """
+        lim = self.limits
+        u = np.array([float(omega_cmd), (float(v_cmd) - float(v)) / self.dt])
+        return dynamics.clip_control(u, lim.omega_max, lim.accel_max)
 
     def advance(self, robot_control: np.ndarray, human_controls: np.ndarray) -> None:
         """One exact step of every agent; controls are clipped to the limits."""
@@ -142,12 +160,12 @@ class World:
 
     @property
     def done(self) -> bool:
-        """The episode is over: duration reached or everyone at the goal."""
+        """Tell whether the episode is over: duration reached or everyone at the goal."""
         return self.steps >= self.max_steps or self.at_goals()
 
     def result(self, method: str, planning_ms: list[float] | None = None,
                modes: list[str] | None = None) -> EpisodeResult:
-        """The episode so far."""
+        """Return the episode so far."""
         t = self.steps
         return EpisodeResult(
             scenario=self.scenario, method=method, human_models=list(self.models),
@@ -179,7 +197,10 @@ def run_episode(scenario: Scenario, robot_policy: RobotPolicy, human_models: lis
         if record_plans:
             plans.append(plan.robot_states.copy())
             predictions.append([h.copy() for h in plan.human_states])
-        world.advance(plan.control, world.human_controls())
+        # As a base does with cmd_vel (and as the ROS simulator does): track the command.
+        v_cmd, omega_cmd = plan.unicycle_command()
+        world.advance(world.velocity_command_control(v_cmd, omega_cmd, world.robot[3]),
+                      world.human_controls())
     result = world.result(method, times, modes)
     result.robot_plans = plans
     result.human_predictions = predictions

@@ -21,6 +21,7 @@ import sys
 import time
 from typing import Any, Sequence
 
+
 PLANNER_STATUS_SUFFIX = 'legible_nav planner'
 
 

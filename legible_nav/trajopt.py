@@ -1,27 +1,41 @@
-"""One agent's ideal and follower problems by sequential convex programming (SCP).
+"""
+One agent's ideal and follower problems by sequential convex programming (SCP).
 
 Each SCP iteration linearises the dynamics and collision constraints about the previous
 iterate and solves one QP (``qp.TrajectoryQP``). The inconvenience budget c(tau) <= b is a
 convex quadratic that OSQP cannot take directly; within one SCP iteration (one fixed
 linearisation) it is kept exactly by SQP on that one constraint: a linearised budget row plus
 the multiplier-weighted Hessian of c in the objective, re-linearised at each answer until the
-answer stops moving and meets the true budget to ``budget_tolerance``. The fixed point is the
+answer stops moving and meets the true budget (to ``CONVERGED_BUDGET``). The fixed point is the
 KKT point of the convex QCQP at that linearisation (checked against Clarabel/ECOS in tests).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-
-import numpy as np
+import math
 
 from legible_nav import dynamics
 from legible_nav.interfaces import QPStat
 from legible_nav.params import AgentCost, Limits, SolverSettings
-from legible_nav.qp import QPShape, QPSolution, TrajectoryQP, convenience
+from legible_nav.qp import convenience, QPShape, QPSolution, TrajectoryQP
+import numpy as np
+
 
 OK_STATUSES = ('solved', 'solved inaccurate')
+# Budget multipliers below this are OSQP round-off (an inactive budget row).
+MULTIPLIER_ZERO = 1e-6
+# Collision-row screening (AgentOptimizer._solve_screened): from this many other agents on,
+# agents farther than the collision radius plus SCREEN_DISTANCE (m) from the linearisation
+# point at every step are left out of the QP and checked afterwards.
+SCREEN_MIN_AGENTS = 4
+SCREEN_DISTANCE = 3.0
+SCREEN_SIZES = (0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32)
+# The SQP on the budget has settled when its answer is this close (m) to the QCQP's.
+SETTLED_PLAN = 1e-4
+# Relative budget excess at which the SQP on the budget stops: well inside the 1 % the
+# planner promises for its returned plans.
+CONVERGED_BUDGET = 1e-4
 
 
 @dataclass
@@ -41,8 +55,14 @@ class SolveLog:
     stats: list[QPStat] = field(default_factory=list)
 
 
+def _largest(values: np.ndarray) -> float:
+    """Return the largest entry, at least 0 (0 for no entries)."""
+    return max(float(values.max()), 0.0) if values.size else 0.0
+
+
 def goal_heading_near(goal: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """[gx, gy, heading] with the heading unwrapped to lie within pi of x0's heading.
+    """
+    [gx, gy, heading] with the heading unwrapped to lie within pi of x0's heading.
 
     The planner never wraps theta (nothing penalises it but the budget's goal term), so the
     goal heading is moved by whole turns next to the current heading.
@@ -58,14 +78,23 @@ def goal_heading_near(goal: np.ndarray, x0: np.ndarray) -> np.ndarray:
 
 def straight_line_guess(x0: np.ndarray, goal: np.ndarray, horizon: int, dt: float
                         ) -> Trajectory:
-    """Heading toward the goal at the current speed, zero controls, exact rollout."""
+    """
+    Heading toward the goal at the current speed, zero controls, exact rollout.
+
+    With zero controls the exact step is a straight line at constant speed, so the rollout
+    is written in closed form (the same numbers as dynamics.rollout, without its loop).
+    """
     heading = math.atan2(goal[1] - x0[1], goal[0] - x0[0])
     heading = x0[2] + float(dynamics.wrap_angle(heading - x0[2]))
-    start = np.array([x0[0], x0[1], heading, x0[3]])
-    controls = np.zeros((horizon, 2))
-    states = dynamics.rollout(start, controls, dt)
+    speed = float(x0[3])
+    travel = (speed * dt) * np.arange(horizon + 1)
+    states = np.empty((horizon + 1, 4))
+    states[:, 0] = x0[0] + travel * math.cos(heading)
+    states[:, 1] = x0[1] + travel * math.sin(heading)
+    states[:, 2] = heading
+    states[:, 3] = speed
     states[0] = x0      # the linearisation of step 0 is always about the measured state
-    return Trajectory(states, controls)
+    return Trajectory(states, np.zeros((horizon, 2)))
 
 
 class AgentOptimizer:
@@ -115,7 +144,7 @@ class AgentOptimizer:
             if sol.status not in OK_STATUSES:
                 return Trajectory(current.states, current.controls, ok=False)
             current = Trajectory(sol.states, sol.controls,
-                                 max_slack=float(np.max(sol.wall_slack, initial=0.0)))
+                                 max_slack=_largest(sol.wall_slack))
         return current
 
     def solve_follower(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
@@ -125,18 +154,80 @@ class AgentOptimizer:
         """Paper Problem 2 against the others' fixed plans ``others`` (M, N+1, 2)."""
         if self.cost.slack_weight == 0.0:
             others = others[:0]    # free slack: the agent never avoids (unaware human)
-        with_budget = budget is not None
-        shape = QPShape(self.horizon, len(others), len(walls), with_budget)
-        qp = self._qp('follower', shape)
         current = init
         for _ in range(iterations or self.cost.follower_iterations):
-            sol = self._solve_with_budget(qp, x0, goal, walls, others, current, budget, log)
+            sol = self._solve_screened(x0, goal, walls, others, current, budget, log)
             if sol.status not in OK_STATUSES:
                 return Trajectory(current.states, current.controls, ok=False)
-            slack = max(float(np.max(sol.collision_slack, initial=0.0)),
-                        float(np.max(sol.wall_slack, initial=0.0)))
+            slack = max(_largest(sol.collision_slack), _largest(sol.wall_slack))
             current = Trajectory(sol.states, sol.controls, max_slack=slack)
         return current
+
+    def _solve_screened(self, x0, goal, walls, others, lin: Trajectory,
+                        budget: float | None, log: SolveLog | None) -> QPSolution:
+        """
+        One follower SCP iteration, with far agents' collision rows screened out.
+
+        With many other agents most collision rows are far from binding, yet each costs
+        OSQP time in every iteration. Agents farther than SCREEN_DISTANCE beyond the
+        collision radius from the linearisation point at every step are left out; the
+        answer is then checked against every left-out row (linearised at the same point)
+        and any agent whose row it violates is put back and the problem solved again. A
+        relaxation's optimum that meets the dropped constraints is the full problem's
+        optimum (the problem is convex), so the answer is the same, only faster.
+        """
+        with_budget = budget is not None
+        n_all = len(others)
+        if n_all < SCREEN_MIN_AGENTS:
+            qp = self._qp('follower', QPShape(self.horizon, n_all, len(walls), with_budget))
+            return self._solve_with_budget(qp, x0, goal, walls, others, lin, budget, log)
+        own = lin.states[None, 1:, :2]
+        diff = own - others[:, 1:, :]
+        dist2 = np.einsum('mtk,mtk->mt', diff, diff)
+        closest = dist2.min(axis=1)
+        reach = self.cost.collision_radius + SCREEN_DISTANCE
+        # The near agents, topped up with the next nearest to a size of SCREEN_SIZES: fewer
+        # distinct QP shapes (each new one costs an OSQP set-up and a cold start); the
+        # extra agents' rows are real constraints, so the answer is unchanged.
+        n_near = int(np.count_nonzero(closest < reach * reach))
+        size = next((k for k in SCREEN_SIZES if k >= n_near), n_all)
+        near = np.zeros(n_all, bool)
+        near[np.argsort(closest, kind='stable')[:min(size, n_all)]] = True
+        r2 = self.cost.collision_radius ** 2
+        while True:
+            sub = others[near]
+            qp = self._qp('follower', QPShape(self.horizon, len(sub), len(walls), with_budget))
+            sol = self._solve_with_budget(qp, x0, goal, walls, sub, lin, budget, log)
+            if sol.status not in OK_STATUSES or near.all():
+                return sol
+            # the left-out rows at the answer: |d|^2 + 2 d . (p - p_bar) - r^2 >= 0
+            far = ~near
+            step = (sol.states[1:, :2] - lin.states[1:, :2])[None]
+            d = diff[far]
+            rows = dist2[far] + 2.0 * np.einsum('mtk,mtk->mt', d, np.broadcast_to(
+                step, d.shape)) - r2
+            violated = np.flatnonzero(far)[(rows < 0.0).any(axis=1)]
+            if not len(violated):
+                return sol
+            near[violated] = True
+
+    def _multiplier_settled(self, qp: TrajectoryQP, sol: QPSolution, point: np.ndarray,
+                            lam: float, new_lam: float) -> bool:
+        """
+        Tell whether the SQP answer is the QCQP's KKT point to SETTLED_PLAN, though it moved.
+
+        The QP at (point, lam) has the QCQP's stationarity condition at its answer x except
+        for the gradient term (new_lam - lam) H (x - point); the objective is at least
+        2 beta strongly convex, so x is within |that| / (2 beta) of the KKT point of the
+        QCQP (with the budget c(x), which the caller checks). This stops the SQP one QP
+        earlier whenever the multiplier carried over from the last solve was right.
+        """
+        beta = self.cost.trust_weight
+        if beta <= 0.0:
+            return False
+        delta = (sol.states[1:] - point[1:]).ravel()
+        residual = abs(new_lam - lam) * float(np.linalg.norm(qp.hess_dense @ delta))
+        return residual <= 2.0 * beta * SETTLED_PLAN
 
     def _solve_with_budget(self, qp: TrajectoryQP, x0, goal, walls, others,
                            lin: Trajectory, budget: float | None,
@@ -151,22 +242,33 @@ class AgentOptimizer:
         weights = self.cost.inconvenience_weights
         point = lin.states
         lam = self.budget_multiplier
-        bound_tol = s.budget_tolerance * max(budget, 1e-9)
+        scale = max(budget, 1e-9)
         sol = None
+        soft = False
         for _ in range(s.budget_iterations):
             sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls, budget=budget,
-                           budget_lin=point, budget_multiplier=lam)
+                           budget_lin=point, budget_multiplier=lam, soft_budget=soft)
             self._log(log, 'follower', sol)
+            if sol.status not in OK_STATUSES and not soft:
+                # A budget the linearised problem cannot meet: let its exact-penalty slack
+                # take up the excess from now on (qp.BUDGET_SLACK_PENALTY).
+                soft = True
+                sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls,
+                               budget=budget, budget_lin=point, budget_multiplier=lam,
+                               soft_budget=True)
+                self._log(log, 'follower', sol)
             if sol.status not in OK_STATUSES:
                 self.budget_multiplier = 0.0
                 return sol
             value = convenience(sol.states, g4, weights)
-            moved = float(np.max(np.abs(sol.states[1:, :2] - point[1:, :2])))
-            new_lam = sol.budget_dual
-            # Stop when the true budget holds and either it is slack at the unconstrained
-            # optimum or the SQP iterate has settled (plan moved < 0.1 mm).
-            holds = value <= budget + bound_tol or sol.budget_slack > 1e-6
-            if holds and ((new_lam == 0.0 and lam == 0.0) or moved < 1e-4):
+            moved = float(np.abs(sol.states[1:, :2] - point[1:, :2]).max())
+            new_lam = sol.budget_dual if sol.budget_dual > MULTIPLIER_ZERO else 0.0
+            # Done when the true budget holds (to CONVERGED_BUDGET) and
+            # either the budget is inactive (no multiplier before or after) or the SQP
+            # iterate has settled (plan moved < 0.1 mm): then it is the QCQP's KKT point.
+            holds = value <= budget + CONVERGED_BUDGET * scale or sol.budget_slack > 1e-6
+            if holds and ((new_lam == 0.0 and lam == 0.0) or moved < SETTLED_PLAN
+                          or self._multiplier_settled(qp, sol, point, lam, new_lam)):
                 break
             point, lam = sol.states, new_lam
         self.budget_multiplier = sol.budget_dual

@@ -26,6 +26,7 @@ from legible_nav.scenarios import head_on, HEAD_ON_RUNS
 from legible_nav.simulation import run_episode
 import numpy as np
 
+
 FIELDS = ['human', 'safety', 'run', 'min_dist', 'robot_pi', 'robot_d2g', 'human_pi',
           'human_d2g', 'safety_steps', 'brake_steps', 'fallback_steps', 'planning_ms_median',
           'planning_ms_max', 'wall_s']

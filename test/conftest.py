@@ -22,8 +22,8 @@ import sys
 import tempfile
 
 import pytest
-
 from ros_harness import NodeProcess, RosTestNode
+
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,6 +14,7 @@ from legible_nav.simulation import World
 import numpy as np
 import pytest
 
+
 conv = pytest.importorskip('legible_nav.nodes.conversions', reason='ROS 2 messages needed')
 serialize_message = pytest.importorskip('rclpy.serialization').serialize_message
 

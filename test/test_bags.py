@@ -17,6 +17,7 @@ import pytest
 from ros_harness import mcap_messages
 import yaml
 
+
 # The message types the nodes publish (ros_interface.md) and the recorder records.
 NODE_TYPES = [
     'nav_msgs/msg/Odometry', 'nav_msgs/msg/Path', 'geometry_msgs/msg/PoseStamped',
@@ -28,7 +29,7 @@ NODE_TYPES = [
 
 def jazzy_serialize(msgtype: str, **fields: object) -> bytes:
     """CDR bytes of a message built with rosbags' Jazzy typestore (ROS-free tests)."""
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     return bytes(store.serialize_cdr(store.types[msgtype](**fields), msgtype))
 
@@ -49,7 +50,8 @@ def write_strings(path: Path, texts: list[str], *, flush_period_s: float | None 
 def test_messages_serialized_by_rclpy_decode_with_the_independent_mcap_reader(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import PoseStamped, Twist
-    from nav_msgs.msg import Odometry, Path as PathMsg
+    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import Path as PathMsg
     from rclpy.serialization import serialize_message
     from visualization_msgs.msg import Marker, MarkerArray
 
@@ -207,7 +209,7 @@ def test_bad_topics_types_and_timestamps_get_clear_errors(tmp_path):
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_reader_decodes_both_rosbag2_storages_and_reports_unknown_types(tmp_path, storage):
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     bag_dir = tmp_path / 'bag'
@@ -219,8 +221,8 @@ def test_reader_decodes_both_rosbag2_storages_and_reports_unknown_types(tmp_path
             writer.write(chatter, 100 + k, jazzy_serialize('std_msgs/msg/String', data=text))
         writer.write(odd, 150, b'\x00\x01\x00\x00\x07\x00\x00\x00')
     contents = bags.read_bag(bag_dir)
-    assert {t: s.message_count for t, s in contents.topics.items()} == {'/chatter': 2,
-                                                                         '/odd': 1}
+    counts = {t: s.message_count for t, s in contents.topics.items()}
+    assert counts == {'/chatter': 2, '/odd': 1}
     assert [m.data for m in contents.decoded('/chatter')] == ['Hello world!', 'Hello"world!']
     assert contents.messages['/chatter'][0].timestamp_ns == 100
     # A topic that cannot be decoded is kept as raw bytes and reported, not fatal.

@@ -1,13 +1,13 @@
 """Closed-loop head-on episodes in process: the paper's qualitative claims hold."""
 
-import numpy as np
-import pytest
-
 from legible_nav import dynamics
 from legible_nav.metrics import episode_metrics, intent_reveal_time
 from legible_nav.policies import make_robot_policy
 from legible_nav.scenarios import head_on
 from legible_nav.simulation import run_episode
+import numpy as np
+import pytest
+
 
 RUNS = [0, 3, 10, 25, 60, 99, 100, 140, 175, 198]     # both rotation signs, small and large
 

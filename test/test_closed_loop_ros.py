@@ -16,6 +16,7 @@ import textwrap
 import numpy as np
 import pytest
 
+
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+
 REPO = Path(__file__).resolve().parents[1]
 EXECUTABLES = ('planner', 'simulator', 'recorder', 'viewer')
 COLCON = Path(sys.executable).with_name('colcon')

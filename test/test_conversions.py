@@ -16,6 +16,7 @@ from legible_nav.simulation import run_episode, World
 import numpy as np
 import pytest
 
+
 # ROS 2 message packages (no graph, no DDS); the module is skipped where they are missing.
 conv = pytest.importorskip('legible_nav.nodes.conversions', reason='ROS 2 messages needed')
 geometry = pytest.importorskip('geometry_msgs.msg')

@@ -1,10 +1,10 @@
 """The exact ZOH unicycle step and its Jacobians."""
 
+from legible_nav import dynamics
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from legible_nav import dynamics
 
 DT = 0.1
 

@@ -23,6 +23,7 @@ from legible_nav.planner import Planner
 import numpy as np
 import pytest
 
+
 LIM = Limits()
 N, DT = 25, 0.1
 

@@ -2,14 +2,14 @@
 
 import math
 
-import numpy as np
-import pytest
-
 from legible_nav import dynamics
 from legible_nav.baselines import hj
 from legible_nav.interfaces import Observation
 from legible_nav.params import method_preset
 from legible_nav.planner import Planner
+import numpy as np
+import pytest
+
 
 DT = 0.1
 SPEC = hj.SMALL_GRID          # 21 x 21 x 9 x 5 x 5: solves in ~13 s with its JIT compile
@@ -108,7 +108,8 @@ def _objective(u, u_d, gain, drift, params):
 
 
 def test_when_triggered_the_command_keeps_v_from_falling_within_the_box(table):
-    """Random close encounters: grad V . f >= -eps and the box hold, the answer is optimal.
+    """
+    Random close encounters: grad V . f >= -eps and the box hold, the answer is optimal.
 
     Optimal: no worse than the best point of a fine grid over the box (OSQP really solved it).
     """

@@ -19,6 +19,7 @@ import time
 import pytest
 from test_planner_node import FakeWorld, HUMAN
 
+
 pytestmark = pytest.mark.ros
 
 ODOM_TIMEOUT = 0.5
@@ -221,6 +222,7 @@ def test_runtime_parameter_changes_are_validated_then_applied_or_refused_with_a_
     world.send_goal()
     wait_moving(world, planner, 0.0)
     params = ParameterClient(ros_node)
+    ros_node.wait_for(lambda: len(world.plans) > 0, 5, 'a plan')
     assert len(world.plans[-1].poses) == 26
 
     # Applied: a core tunable (the horizon of the next plans) and a node parameter.

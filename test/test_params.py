@@ -1,9 +1,8 @@
 """Parameters: presets as in the paper, validation names the parameter and its range."""
 
-import pytest
-
-from legible_nav.params import (AgentCost, Limits, PlannerParams, human_preset, method_preset,
+from legible_nav.params import (AgentCost, human_preset, Limits, method_preset, PlannerParams,
                                 with_overrides)
+import pytest
 
 
 def test_method_presets_follow_the_paper():

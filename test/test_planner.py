@@ -1,18 +1,22 @@
-"""The planner facade: plans within the limits, exact linearised dynamics, kept budget,
-and robustness to awkward input."""
+"""
+The planner facade.
+
+Plans within the limits, exact linearised dynamics, a kept budget, and robustness to
+awkward input.
+"""
 
 import math
 
-import numpy as np
-import pytest
-
 from legible_nav import dynamics
 from legible_nav.interfaces import Observation, Wall
-from legible_nav.params import (AgentCost, Limits, SolverSettings, human_preset, method_preset,
+from legible_nav.params import (AgentCost, human_preset, Limits, method_preset, SolverSettings,
                                 with_overrides)
 from legible_nav.planner import InvalidObservation, Planner
 from legible_nav.qp import convenience
 from legible_nav.trajopt import AgentOptimizer, straight_line_guess
+import numpy as np
+import pytest
+
 
 LIM = Limits()
 N, DT = 25, 0.1
@@ -104,8 +108,8 @@ def test_goal_on_top_of_the_robot_and_far_wrapped_heading():
                                          ('robot_goal', [math.inf, 0.0]),
                                          ('human_states', [[1.0, 2.0, 0.0, math.nan]])])
 def test_non_finite_input_is_refused_with_its_name(field, value):
-    kwargs = dict(robot_state=[0.0, 0.0, 0.0, 0.0], robot_goal=[1.0, 0.0],
-                  human_states=[[3.0, 0.0, 0.0, 0.0]])
+    kwargs = {'robot_state': [0.0, 0.0, 0.0, 0.0], 'robot_goal': [1.0, 0.0],
+              'human_states': [[3.0, 0.0, 0.0, 0.0]]}
     kwargs[field] = value
     with pytest.raises(InvalidObservation, match=field):
         Planner().plan(Observation(**kwargs))
@@ -133,8 +137,8 @@ def test_walls_keep_the_plan_on_the_free_side():
 
 def test_peripheral_agents_push_the_plan_away():
     planner = Planner(method_preset('ours'))
-    base = dict(robot_state=[0.0, 0.0, 0.0, 1.0], robot_goal=[10.0, 0.0],
-                human_states=np.zeros((0, 4)))
+    base = {'robot_state': [0.0, 0.0, 0.0, 1.0], 'robot_goal': [10.0, 0.0],
+            'human_states': np.zeros((0, 4))}
     alone = planner.plan(Observation(**base))
     planner.reset()
     crowded = planner.plan(Observation(**base, peripheral_states=[[3.0, 0.3, math.pi, 0.5]]))

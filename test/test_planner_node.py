@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
@@ -20,10 +21,11 @@ class FakeWorld:
     """Publishes odometry and a human track at 20 Hz, and a goal, like a robot stack."""
 
     def __init__(self, ros) -> None:
-        from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-        from nav_msgs.msg import Odometry, Path as PathMsg
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+        from nav_msgs.msg import Odometry
+        from nav_msgs.msg import Path as PathMsg
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self.ros = ros
         node = ros.node

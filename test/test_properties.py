@@ -14,7 +14,8 @@ examples per property below are scaled so their sum passes 10,000).
 import math
 import os
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 from legible_nav import dynamics
 from legible_nav.interfaces import Observation, Wall
 from legible_nav.params import Limits, method_preset, with_overrides
@@ -22,6 +23,7 @@ from legible_nav.planner import InvalidObservation, Planner
 from legible_nav.safety import MAX_AGENT_RANGE, MAX_GOAL_RANGE, MAX_SPEED
 import numpy as np
 import pytest
+
 
 STRESS = os.environ.get('LEGIBLE_NAV_STRESS', '') not in ('', '0')
 LIM = Limits()

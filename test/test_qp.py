@@ -1,14 +1,14 @@
 """The follower QP against the exact convex QCQP, and the properties of returned plans."""
 
 import cvxpy as cp
+from legible_nav import dynamics
+from legible_nav.params import AgentCost, Limits, SolverSettings
+from legible_nav.qp import (budget_hessian, convenience, convenience_and_gradient, hessian_times,
+                            QPShape, TrajectoryQP)
+from legible_nav.trajopt import AgentOptimizer, straight_line_guess, Trajectory
 import numpy as np
 import pytest
 
-from legible_nav import dynamics
-from legible_nav.params import AgentCost, Limits, SolverSettings
-from legible_nav.qp import (QPShape, TrajectoryQP, budget_hessian, convenience,
-                            convenience_and_gradient, hessian_times)
-from legible_nav.trajopt import AgentOptimizer, Trajectory, straight_line_guess
 
 N, DT = 25, 0.1
 LIMITS = Limits()
@@ -30,7 +30,7 @@ def head_on_case(offset=0.3, speed=1.0, gap=4.0):
 
 
 def objective(cost, states, controls, slack, lin, goal):
-    """The follower objective, written out independently of the QP assembly."""
+    """Evaluate the follower objective, written out independently of the QP assembly."""
     mark = cost.markup ** np.arange(1, N + 1)
     run = np.sum(mark * (cost.control_weights[0] * controls[:, 0] ** 2
                          + cost.control_weights[1] * controls[:, 1] ** 2))
@@ -42,7 +42,7 @@ def objective(cost, states, controls, slack, lin, goal):
 
 
 def exact_qcqp(cost, x0, goal, lin, others, budget, solver):
-    """The same linearised follower problem with the budget kept quadratic, via CVXPY."""
+    """Solve the same linearised follower problem, budget kept quadratic, via CVXPY."""
     f_next, a_mat, b_mat = dynamics.linearize(lin.states[:-1], lin.controls, DT)
     xs = cp.Variable((N, 4))
     us = cp.Variable((N, 2))

@@ -18,6 +18,7 @@ import pytest
 from ros_harness import mcap_messages, param_args
 import yaml
 
+
 pytestmark = pytest.mark.ros
 
 

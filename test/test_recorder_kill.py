@@ -19,6 +19,7 @@ import pytest
 from ros_harness import mcap_messages
 import yaml
 
+
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]

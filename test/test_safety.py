@@ -22,6 +22,7 @@ from legible_nav.trajopt import Trajectory
 import numpy as np
 import pytest
 
+
 N, DT = 25, 0.1
 # The head-on runs that come closest to the unaware human without the layer (MinDist
 # 0.895-0.898, rotations |k| = 94..99; docs/reliability.md), and run 0 (k = 0).

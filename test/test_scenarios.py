@@ -3,12 +3,11 @@
 import math
 from pathlib import Path
 
+from legible_nav.scenarios import (head_on, HEAD_ON_RUNS, head_on_set, load_scenario_file,
+                                   parse_scenario, reference_head_on_states, scenario_from_dict)
 import numpy as np
 import pytest
 
-from legible_nav.scenarios import (HEAD_ON_RUNS, head_on, head_on_set, load_scenario_file,
-                                   parse_scenario, reference_head_on_states,
-                                   scenario_from_dict)
 
 REFERENCE_CSV = Path(__file__).resolve().parents[1].parent / 'shared' / 'reference' / \
     'headon_robot_states.csv'

@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)          # the venv running the tests: the scripts use it too
 

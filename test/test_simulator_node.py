@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+
 pytestmark = pytest.mark.ros
 
 
@@ -75,14 +76,13 @@ def test_teleop_human_follows_the_last_twist_it_was_sent(start_node, ros_node):
 
 def test_lockstep_steps_once_per_matching_stamped_command(start_node, ros_node, tmp_path):
     from geometry_msgs.msg import TwistStamped
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import String
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
     from legible_nav.metrics import episode_metrics
     from legible_nav.nodes import conversions as conv
     from legible_nav.scenarios import AgentSpec, parse_scenario
     from legible_nav.simulation import World
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
 
     metrics_file = tmp_path / 'metrics.json'
     sim = start_node('simulator', '-p', 'mode:=lockstep', '-p', 'cmd_vel_stamped:=true',

@@ -1,9 +1,13 @@
-"""Style: ament_flake8 and ament_pep257, as `colcon test` runs them for an ament_python
-package."""
+"""
+Style checks.
+
+ament_flake8 and ament_pep257, as `colcon test` runs them for an ament_python package.
+"""
 
 from pathlib import Path
 
 import pytest
+
 
 ROOT = Path(__file__).resolve().parents[1]
 PATHS = [str(ROOT / 'legible_nav'), str(ROOT / 'test'), str(ROOT / 'setup.py')]

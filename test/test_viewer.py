@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 
+
 pytestmark = pytest.mark.ros
 
 ROBOT = [2.0, 0.0, 0.0, 0.5]
@@ -19,11 +20,11 @@ def _pixels_near(image: np.ndarray, rgb, tol: float = 0.04) -> np.ndarray:
 
 def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp_path):
     from geometry_msgs.msg import PoseStamped
-    from matplotlib.image import imread
-    from nav_msgs.msg import Odometry, Path as PathMsg
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
     from legible_nav.nodes import conversions as conv
+    from matplotlib.image import imread
+    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     frames = tmp_path / 'frames'
     viewer = start_node('viewer', '-p', 'headless:=true', '-p', f'frames_dir:={frames}',
@@ -64,11 +65,10 @@ def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp
 
 
 def test_keys_drive_the_human_with_one_twist_per_press(ros_env, ros_node):
-    import rclpy
     from geometry_msgs.msg import Twist
-    from rclpy.context import Context
-
     from legible_nav.nodes.viewer import ViewerNode
+    import rclpy
+    from rclpy.context import Context
 
     received: list[tuple[float, float]] = []
     ros_node.node.create_subscription(

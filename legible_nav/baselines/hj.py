@@ -1,4 +1,5 @@
-"""HJ baseline: the robot's nominal plan, overridden by a Hamilton-Jacobi reachability filter.
+"""
+HJ baseline: the robot's nominal plan, overridden by a Hamilton-Jacobi reachability filter.
 
 The robot follows its nominal (ideal) plan: ``Planner(method_preset('ours'))`` on the
 observation without any human, so it has the same goal cost as every other method (and keeps
@@ -79,15 +80,15 @@ import os
 from pathlib import Path
 import time
 
-import numpy as np
-import osqp
-import scipy.sparse as sp
-
 from legible_nav import dynamics
 from legible_nav.baselines.sfm import constant_velocity_states
 from legible_nav.interfaces import Observation, PlanResult, QPStat
 from legible_nav.params import _check, method_preset, PlannerParams
 from legible_nav.planner import Planner, validate_observation
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
 
 ACCURACIES = ('low', 'medium', 'high', 'very_high')
 TABLE_FORMAT = 1                 # bump when the file layout or the model changes
@@ -194,8 +195,8 @@ class HJParams:
 
 def _relative_dynamics_class():
     """Define the hj_reachability dynamics of [x, y, theta, v_r] (v_h a traced value)."""
-    import jax.numpy as jnp
     import hj_reachability as hj
+    import jax.numpy as jnp
 
     class RelativeDEU(hj.ControlAndDisturbanceAffineDynamics):
         """Robot-frame relative DEU vs a constant-velocity agent of speed v_h."""
@@ -238,9 +239,9 @@ def _relative_dynamics_class():
 def solve_value_table(spec: HJGridSpec) -> np.ndarray:
     """Solve the backward reachable tube on the grid of spec: float32 array spec.shape."""
     os.environ.setdefault('JAX_PLATFORMS', 'cpu')
+    import hj_reachability as hj
     import jax
     import jax.numpy as jnp
-    import hj_reachability as hj
 
     relative_deu = _relative_dynamics_class()
     xs, ys, _, speeds_h, _ = spec.axes()
@@ -413,7 +414,8 @@ class ValueTable:
         return value, grad
 
     def right_turn_derivative(self, rel: np.ndarray) -> float:
-        """One-sided dV/domega along a right turn (omega < 0), per unit of |omega|.
+        """
+        One-sided dV/domega along a right turn (omega < 0), per unit of |omega|.
 
         Moves the relative state one theta step along the flow of omega = -1 (which rotates
         the other agent's position and heading the other way in the robot frame).
@@ -433,7 +435,8 @@ class ValueTable:
 # ----------------------------------------------------------------------------- the filter
 
 def relative_states(robot: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """Robot-frame relative states (M, 5) [x_rel, y_rel, theta_rel, v_h, v_r].
+    """
+    Robot-frame relative states (M, 5) [x_rel, y_rel, theta_rel, v_h, v_r].
 
     An agent with negative speed moves backwards: it is written as speed |v| with its heading
     turned by pi (same velocity), so v_h >= 0 as on the grid.
@@ -491,7 +494,8 @@ def control_box(robot_speed: float, params: HJParams) -> tuple[np.ndarray, np.nd
 
 def filter_control(table: ValueTable, rel: np.ndarray, nominal: np.ndarray,
                    params: HJParams, robot_speed: float) -> FilterResult:
-    """Filter the nominal control against the agents' relative states rel (M, 5).
+    """
+    Filter the nominal control against the agents' relative states rel (M, 5).
 
     Not triggered (no agent with V <= threshold): the nominal control, unchanged.
     """

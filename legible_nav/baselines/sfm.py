@@ -1,4 +1,5 @@
-"""SFM baseline: Helbing & Molnar (1995) social forces, turned into DEU controls.
+"""
+SFM baseline: Helbing & Molnar (1995) social forces, turned into DEU controls.
 
 Force on the robot (agent a), per unit mass (m/s^2):
 
@@ -51,12 +52,11 @@ from dataclasses import dataclass, field
 import math
 import time
 
-import numpy as np
-
 from legible_nav import dynamics
 from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult, Wall
 from legible_nav.params import _check, Limits
 from legible_nav.planner import validate_observation
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -189,7 +189,8 @@ def arrival_speed_cap(state: np.ndarray, goal: np.ndarray, params: SFMParams) ->
 
 def force_to_control(state: np.ndarray, force: np.ndarray, params: SFMParams,
                      speed_cap: float = math.inf) -> np.ndarray:
-    """[omega, a] from a 2-D force: along-heading part -> a, lateral part / v -> omega.
+    """
+    [omega, a] from a 2-D force: along-heading part -> a, lateral part / v -> omega.
 
     Each component is clipped to its limit; a also so the next speed stays in [v_min, v_max]
     and below speed_cap.

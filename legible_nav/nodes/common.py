@@ -36,6 +36,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+
 #: Exit status for a node that refused to start because of a bad parameter or ROS argument.
 EXIT_INVALID_PARAMETER = 2
 

@@ -41,6 +41,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
+
 #: What a closed-loop run publishes (see docs: ros_interface.md); relative names resolve in
 #: the recorder's namespace.
 DEFAULT_TOPICS = [

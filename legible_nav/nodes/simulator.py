@@ -44,6 +44,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 
+
 NODE_NAME = 'simulator'
 MODES = ('lockstep', 'realtime')
 PLANNER_DIAGNOSTICS = 'legible_nav planner'

@@ -28,12 +28,14 @@ from typing import Any
 from geometry_msgs.msg import PoseStamped, Twist
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.node_tools import declare, quiet_after_shutdown
-from nav_msgs.msg import Odometry, Path as PathMsg
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
+
 
 NODE_NAME = 'viewer'
 NON_INTERACTIVE = ('agg', 'cairo', 'pdf', 'pgf', 'ps', 'svg', 'template')
@@ -235,8 +237,8 @@ class ViewerNode(Node):
             for name in list(matplotlib.rcParams):
                 if name.startswith('keymap.') and name != 'keymap.quit':
                     matplotlib.rcParams[name] = []
-        import matplotlib.pyplot as plt
         from matplotlib.patches import Circle
+        import matplotlib.pyplot as plt
 
         self.plt = plt
         self.fig, self.ax = plt.subplots(figsize=(8, 4.5), dpi=100)

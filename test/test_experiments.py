@@ -1,0 +1,149 @@
+"""
+`python -m legible_nav experiment`: rows, summary, figures, resuming, bad input.
+
+Real planner, real spawned worker processes; episodes are shortened with --duration so the
+whole file stays within seconds.
+"""
+
+import csv
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from legible_nav import experiments
+from legible_nav.cli import main
+from legible_nav.figures import expected_figures
+import numpy as np
+import pytest
+
+
+ROOT = Path(__file__).resolve().parents[1]
+BATCH = ['--methods', 'ours,oc', '--humans', 'ibr', '--runs', '3', '--jobs', '2',
+         '--duration', '1.0', '--markup-runs', '1', '--seed', '7', '--quiet']
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, '-m', 'legible_nav', 'experiment', *args],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline='') as f:
+        return list(csv.DictReader(f))
+
+
+def keys(rows) -> list[tuple[str, ...]]:
+    return [tuple(r[k] for k in experiments.KEY_FIELDS) for r in rows]
+
+
+@pytest.fixture(scope='module')
+def batch_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp('batch')
+    proc = run_cli(*BATCH, '--out', str(out))
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_batch_writes_one_row_per_episode_with_every_metric(batch_dir):
+    rows = read_rows(batch_dir / 'runs.csv')
+    main_rows = [r for r in rows if r['study'] == 'main']
+    markup_rows = [r for r in rows if r['study'] == 'markup']
+    assert len(main_rows) == 3 * 2 and len(markup_rows) == 3      # 3 markup values, 1 run
+    assert len(set(keys(rows))) == len(rows)
+    assert tuple(rows[0].keys()) == experiments.FIELDS
+    for r in main_rows:
+        # Run i: head-on scenario i and noise seed 7 + i.
+        assert r['scenario'] == f'head-on:{r["run"]}'
+        assert int(r['seed']) == 7 + int(r['run'])
+        assert int(r['steps']) == 10                   # --duration 1.0 at dt = 0.1
+        for field in ('min_dist', 'robot_pi', 'human_pi', 'robot_d2g', 'human_d2g',
+                      'robot_acc', 'human_acc', 'robot_path_length', 'human_path_length',
+                      'plan_ms_median', 'plan_ms_max'):
+            assert np.isfinite(float(r[field])), field
+        # The agents start 10 m apart at rest: after 1 s both moved, neither arrived.
+        assert 0 < float(r['robot_path_length']) < 1.5
+        assert 8.0 < float(r['min_dist']) < 10.0
+    assert {(r['method'], r['run']) for r in main_rows} == {
+        (m, str(i)) for m in ('ours', 'oc') for i in range(3)}
+    assert {r['variant'] for r in markup_rows} == {
+        f'ego.control_weights=[20.0, 20.0];ego.markup={mu}' for mu in (0.9, 1.0, 1.1)}
+
+
+def test_batch_writes_config_summary_trajectories_and_every_figure(batch_dir):
+    config = json.loads((batch_dir / 'config.json').read_text())
+    assert config['batch']['seed'] == 7
+    assert config['versions']['legible_nav']
+    assert 'experiment' in config['invocations'][0]['command']
+    assert config['policies']['ours']['planner']['ego']['markup'] == 1.05
+    summary = (batch_dir / 'summary.md').read_text()
+    assert '## Human model: ibr' in summary
+    # 1 s episodes are not the paper's 5 s: its values are left out, and it says so.
+    assert 'Episodes of 1.0 s instead of 5 s' in summary
+    assert '4.75' not in summary
+    assert '## Markup study' in summary
+    for name in expected_figures(['ours', 'oc'], ['ibr'], markup=True):
+        assert (batch_dir / 'figures' / name).stat().st_size > 5000, name
+    trajs = experiments.load_trajectories(batch_dir)
+    ours = trajs[('main', 'ours', '', 'ibr')]
+    assert ours['runs'] == [0, 1, 2] and ours['seeds'] == [7, 8, 9]
+    assert ours['robot_states'][0].shape == (11, 4)
+    assert not (batch_dir / 'traj' / 'parts').exists() or \
+        not any((batch_dir / 'traj' / 'parts').iterdir())
+
+
+def test_rerunning_the_batch_adds_no_rows(batch_dir):
+    before = (batch_dir / 'runs.csv').read_text()
+    proc = run_cli(*BATCH, '--out', str(batch_dir))
+    assert proc.returncode == 0, proc.stderr
+    assert '0 episodes run, 9 already' in proc.stdout
+    assert (batch_dir / 'runs.csv').read_text() == before
+
+
+def test_an_interrupted_batch_resumes_only_the_missing_runs(tmp_path, batch_dir):
+    out = tmp_path / 'cut'
+    out.mkdir()
+    lines = (batch_dir / 'runs.csv').read_text().splitlines(keepends=True)
+    for name in ('config.json',):
+        (out / name).write_text((batch_dir / name).read_text())
+    # Two rows lost and a third cut mid-write, as a kill would leave the file.
+    kept = lines[:-3] + [lines[-3][:40]]
+    (out / 'runs.csv').write_text(''.join(kept))
+    proc = run_cli(*BATCH, '--out', str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert '3 episodes run, 6 already' in proc.stdout
+    rows = read_rows(out / 'runs.csv')
+    assert len(rows) == 9 and len(set(keys(rows))) == 9
+    assert set(keys(rows)) == set(keys(read_rows(batch_dir / 'runs.csv')))
+
+
+def test_resuming_with_other_settings_is_refused(batch_dir, capsys):
+    before = (batch_dir / 'runs.csv').read_text()
+    args = [a if a != '7' else '8' for a in BATCH]      # another --seed
+    assert main(['experiment', *args, '--out', str(batch_dir)]) == 2
+    assert 'seed' in capsys.readouterr().err
+    assert (batch_dir / 'runs.csv').read_text() == before
+
+
+def test_redraw_rewrites_figures_from_the_stored_trajectories(batch_dir):
+    figure = batch_dir / 'figures' / 'fig4_trajectories_ibr.png'
+    figure.unlink()
+    assert main(['experiment', '--out', str(batch_dir), '--redraw']) == 0
+    assert figure.stat().st_size > 5000
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--runs', '200'], 'head-on set has 199 runs'),
+    (['--methods', 'ours,rrt'], "unknown method 'rrt'"),
+    (['--humans', 'robot'], "unknown human model 'robot'"),
+    (['--jobs', '0'], '--jobs must be >= 1'),
+    (['--duration', '-1'], '--duration must be > 0'),
+    (['--set', 'ego.nonsense=1'], 'nonsense'),
+])
+def test_bad_arguments_get_a_clear_error_and_write_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / 'bad'
+    assert main(['experiment', '--out', str(out), '--quiet', *args]) == 2
+    assert message in capsys.readouterr().err
+    assert not (out / 'runs.csv').exists()
