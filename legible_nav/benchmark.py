@@ -467,7 +467,7 @@ def run(args: argparse.Namespace) -> int:
             ours_ms, ref_ms, args.plot, ours_cpu, ref_cpu,
             f' (load {load_start:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)')
     if args.node > 0:
-        from legible_nav.bench_node import node_benchmark
+        from legible_nav.nodes.bench_node import node_benchmark
         result['node'] = node_benchmark(args.node)
     info = machine()
     info['load_avg_1m_start'] = load_start
