@@ -6,7 +6,8 @@ The paper's batch experiments (§V): many closed-loop episodes in parallel proce
 
 - ``runs.csv``: one row per episode (method, human model, run, scenario, seed, every metric of
   algorithm.md §8 for robot and human, planning-time stats), appended and flushed as each
-  episode finishes. Rerunning the same command resumes: rows already there are skipped, never
+  episode finishes. With several humans the ``human_*`` columns are the first human's (as
+  ``episode_metrics``'s 'human'); MinDist is over all of them. Rerunning the same command resumes: rows already there are skipped, never
   duplicated (a half-written last line from a kill is dropped and its run redone).
 - ``config.json``: every parameter of every planner, the seed, the package version and each
   command line that wrote to DIR (with its wall time and the machine load).
@@ -655,19 +656,17 @@ def run_batch(out: Path, specs: list[RunSpec], settings: dict[str, Any], jobs: i
         bar.update(1)
 
     try:
-        if not todo:
-            pass
-        elif jobs <= 1:
+        if todo:
             prepare_baselines(sorted({s.method for s in todo}))
+        if todo and jobs > 1:
+            _run_parallel(todo, settings, jobs, record)
+        elif todo:
             policies: dict[tuple[str, str], Any] = {}
             for spec in todo:
                 try:
                     record('ok', spec, execute_run(spec, settings, policies))
                 except Exception:   # report, keep going, rerun on resume
                     record('error', spec, traceback.format_exc())
-        else:
-            prepare_baselines(sorted({s.method for s in todo}))
-            _run_parallel(todo, settings, jobs, record)
     finally:
         bar.close()
         table.close()

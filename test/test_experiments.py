@@ -15,6 +15,7 @@ import sys
 from legible_nav import experiments
 from legible_nav.cli import main
 from legible_nav.figures import expected_figures
+from legible_nav.scenarios import load_scenario_file
 import numpy as np
 import pytest
 
@@ -132,6 +133,33 @@ def test_redraw_rewrites_figures_from_the_stored_trajectories(batch_dir):
     figure.unlink()
     assert main(['experiment', '--out', str(batch_dir), '--redraw']) == 0
     assert figure.stat().st_size > 5000
+
+
+def test_a_scenario_file_batch_in_one_process_gives_every_run_its_own_seed(tmp_path):
+    out = tmp_path / 'crossing'
+    scenario = ROOT / 'config' / 'scenarios' / 'crossing_90.yaml'
+    assert main(['experiment', '--methods', 'ours', '--humans', 'ibr', '--runs', '2',
+                 '--jobs', '1', '--duration', '0.5', '--seed', '3', '--markup-runs', '0',
+                 '--scenario-file', str(scenario), '--no-figures', '--quiet',
+                 '--out', str(out)]) == 0
+    rows = read_rows(out / 'runs.csv')
+    assert [(r['scenario'], r['run'], r['seed']) for r in rows] == [
+        ('crossing_90', '0', '3'), ('crossing_90', '1', '4')]
+    assert rows[0]['robot_pi'] != rows[1]['robot_pi'] or rows[0]['human_acc'] != \
+        rows[1]['human_acc']                       # other noise, other episode
+    assert 'head-on set and are not shown' in (out / 'summary.md').read_text()
+    assert not (out / 'figures').exists()
+
+
+@pytest.mark.parametrize('name, humans, walls, peripheral', [
+    ('crossing_90', 1, 0, 0), ('overtaking', 1, 0, 0), ('corridor', 1, 2, 0),
+    ('two_humans', 2, 0, 0), ('three_humans', 3, 0, 1)])
+def test_shipped_scenario_files_load_with_what_their_names_promise(name, humans, walls,
+                                                                   peripheral):
+    scenario = load_scenario_file(ROOT / 'config' / 'scenarios' / f'{name}.yaml')
+    assert scenario.name == name
+    assert (len(scenario.humans), len(scenario.walls), len(scenario.peripheral)) == (
+        humans, walls, peripheral)
 
 
 @pytest.mark.parametrize('args, message', [
