@@ -7,8 +7,9 @@ The paper's batch experiments (§V): many closed-loop episodes in parallel proce
 - ``runs.csv``: one row per episode (method, human model, run, scenario, seed, every metric of
   algorithm.md §8 for robot and human, planning-time stats), appended and flushed as each
   episode finishes. With several humans the ``human_*`` columns are the first human's (as
-  ``episode_metrics``'s 'human'); MinDist is over all of them. Rerunning the same command resumes: rows already there are skipped, never
-  duplicated (a half-written last line from a kill is dropped and its run redone).
+  ``episode_metrics``'s 'human'); MinDist is over all of them. Rerunning the same command
+  resumes: rows already there are skipped, never duplicated (a half-written last line from a
+  kill is dropped and its run redone).
 - ``config.json``: every parameter of every planner, the seed, the package version and each
   command line that wrote to DIR (with its wall time and the machine load).
 - ``traj/<group>.npz``: the executed trajectories of each (study, method, variant, human)
