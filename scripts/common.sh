@@ -164,3 +164,17 @@ ln_install_traps() {
   trap 'ln_interrupted=1; ln_log "interrupted: stopping every node"; exit 130' INT
   trap 'ln_log "terminated: stopping every node"; exit 143' TERM
 }
+
+# ln_prepare_out PREFIX: the run's output directory $out (default runs/PREFIX_<UTC time>)
+# with logs/, made absolute; sets $bag and $ln_bag to $out/bag and refuses an existing bag.
+ln_prepare_out() {
+  out="${out:-runs/$1_$(date -u +%Y%m%dT%H%M%SZ)}"
+  mkdir -p "$out/logs"
+  out="$(cd "$out" && pwd)"
+  bag="$out/bag"
+  ln_bag="$bag"
+  if [ -e "$bag" ]; then
+    ln_log "$bag exists already: choose another --out"
+    exit 2
+  fi
+}

@@ -37,15 +37,7 @@ case "$scenario" in
   *) [ -f "$scenario" ] || { ln_log "no scenario file $scenario"; exit 2; }
      scenario="$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")" ;;
 esac
-out="${out:-runs/hitl_$(date -u +%Y%m%dT%H%M%SZ)}"
-mkdir -p "$out/logs"
-out="$(cd "$out" && pwd)"
-bag="$out/bag"
-ln_bag="$bag"
-if [ -e "$bag" ]; then
-  ln_log "$bag exists already: choose another --out"
-  exit 2
-fi
+ln_prepare_out hitl
 viewer_args=()
 if [ -z "${DISPLAY:-}${WAYLAND_DISPLAY:-}" ] || [ "${MPLBACKEND:-}" = Agg ]; then
   viewer_args=(-p headless:=true -p frames_dir:="$out/frames")

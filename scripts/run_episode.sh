@@ -34,15 +34,7 @@ while [ $# -gt 0 ]; do
     *) ln_log "unknown argument $1"; usage >&2; exit 2 ;;
   esac
 done
-out="${out:-runs/episode_$(date -u +%Y%m%dT%H%M%SZ)}"
-mkdir -p "$out/logs"
-out="$(cd "$out" && pwd)"
-bag="$out/bag"
-ln_bag="$bag"
-if [ -e "$bag" ]; then
-  ln_log "$bag exists already: choose another --out"
-  exit 2
-fi
+ln_prepare_out episode
 rm -f "$out/metrics.json"
 
 # The scenario's agents: topic ids for the planner and the recorder; walls for the planner.

@@ -37,15 +37,7 @@ if ! [[ "$minutes" =~ ^[0-9]+(\.[0-9]+)?$ ]]; then
   exit 2
 fi
 run_s="$("$ln_py" -c "print(int(round(float('$minutes') * 60)))")"
-out="${out:-runs/soak_$(date -u +%Y%m%dT%H%M%SZ)}"
-mkdir -p "$out/logs"
-out="$(cd "$out" && pwd)"
-bag="$out/bag"
-ln_bag="$bag"
-if [ -e "$bag" ]; then
-  ln_log "$bag exists already: choose another --out"
-  exit 2
-fi
+ln_prepare_out soak
 rm -f "$out/rss.csv" "$out/episodes.jsonl" "$out/soak.json"
 pidfile="$out/pids"
 
