@@ -41,6 +41,12 @@ for _m in range(_HALF_TERMS):
         _SERIES[_m, 2 * _k] = (-1)**_m / (math.factorial(2 * _m) * (2 * _m + _k + 1))
         _SERIES[_HALF_TERMS + _m, 2 * _k + 1] = \
             (-1)**_m / (math.factorial(2 * _m + 1) * (2 * _m + _k + 2))
+# The same coefficients by plain power of phi (row n for phi^n): one power table phi^0..phi^13
+# is one numpy call (np.vander multiplies; ** with integer exponents calls pow, 5x slower).
+_POWERS = 2 * _HALF_TERMS
+_SERIES_BY_POWER = np.empty_like(_SERIES)
+_SERIES_BY_POWER[0::2] = _SERIES[:_HALF_TERMS]
+_SERIES_BY_POWER[1::2] = _SERIES[_HALF_TERMS:]
 _SERIES_REAL = [[1.0 / (math.factorial(n) * (n + k + 1)) for k in range(2)]
                 for n in range(SERIES_TERMS)]
 
@@ -58,11 +64,9 @@ def _moments_closed(phi: np.ndarray) -> np.ndarray:
 def moments(phi: np.ndarray) -> np.ndarray:
     """G_k(phi) = integral_0^1 s^k e^{i phi s} ds for k = 0, 1, 2; phi (n,) -> (n, 3)."""
     phi = np.asarray(phi, float)
-    psi = phi * phi
-    even = psi[:, None] ** _PSI_POWERS
-    table = np.concatenate((even, phi[:, None] * even), axis=1)
-    out = (table @ _SERIES).view(complex)
-    if psi.max(initial=0.0) >= SERIES_PHI * SERIES_PHI:
+    table = np.vander(phi, _POWERS, increasing=True)       # phi^0 .. phi^13
+    out = (table @ _SERIES_BY_POWER).view(complex)
+    if table[:, 2].max(initial=0.0) >= SERIES_PHI * SERIES_PHI:
         large = np.abs(phi) >= SERIES_PHI
         out[large] = _moments_closed(phi[large])
     return out
@@ -81,13 +85,11 @@ def linearize_parts(th: np.ndarray, v: np.ndarray, om: np.ndarray, a: np.ndarray
     DZ_DV, DZ_DOMEGA, DZ_DA); dz/dtheta = i dz. The QP reads these directly.
     """
     phi = om * dt
-    psi = phi * phi
-    if psi.max(initial=0.0) >= SERIES_PHI * SERIES_PHI:
+    table = np.vander(phi, _POWERS, increasing=True)       # phi^0 .. phi^13
+    if table[:, 2].max(initial=0.0) >= SERIES_PHI * SERIES_PHI:       # phi^2
         f = moments(phi) * _dt_cached(dt)[0]
     else:
         # the series, with dt^(k+1) folded into its coefficients: F_k directly
-        even = psi[:, None] ** _PSI_POWERS
-        table = np.concatenate((even, phi[:, None] * even), axis=1)
         f = (table @ _dt_cached(dt)[1]).view(complex)
     f *= np.exp(1j * th)[:, None]                # e^{i theta} F_k
     out = np.empty((4, len(th)), complex)
@@ -110,7 +112,7 @@ def _dt_cached(dt: float) -> tuple[np.ndarray, np.ndarray]:
     cached = _DT_CACHE.get(dt)
     if cached is None:
         powers = np.array([dt, dt * dt, dt * dt * dt])
-        cached = (powers, _SERIES * np.repeat(powers, 2)[None, :])
+        cached = (powers, _SERIES_BY_POWER * np.repeat(powers, 2)[None, :])
         if len(_DT_CACHE) < 64:
             _DT_CACHE[dt] = cached
     return cached

@@ -38,14 +38,6 @@ class IBRResult:
     skipped_responses: int = 0           # human follower solves left out (deadline)
 
 
-def constant_velocity_positions(states: np.ndarray, horizon: int, dt: float) -> np.ndarray:
-    """(P, N+1, 2) positions p + v [cos, sin] t dt of agents (P, 4) that keep their velocity."""
-    states = np.asarray(states, float).reshape(-1, 4)
-    t = np.arange(horizon + 1) * dt
-    vel = states[:, 3:4] * np.stack([np.cos(states[:, 2]), np.sin(states[:, 2])], -1)
-    return states[:, None, :2] + vel[:, None, :] * t[None, :, None]
-
-
 class IBRSolver:
     """Holds one warm-started optimiser per agent across MPC steps."""
 
@@ -90,10 +82,11 @@ class IBRSolver:
                 self._optimizer(f'{self.name}_model_{len(self.other_opts)}', p.other))
         log = SolveLog()
         n_steps, dt = p.horizon, p.dt
+        omega_max = p.limits.omega_max
 
         tic = time.perf_counter()
         ego_ideal = self.ego_opt.solve_ideal(
-            x0, goal, ego_walls, straight_line_guess(x0, goal, n_steps, dt), log)
+            x0, goal, ego_walls, straight_line_guess(x0, goal, n_steps, dt, omega_max), log)
         ideal_s = time.perf_counter() - tic
 
         def fits(expected: float, reserve: float = 0.0) -> bool:
@@ -101,7 +94,7 @@ class IBRSolver:
 
         ideals, guessed = [], set()
         for i in range(n_h):
-            guess = straight_line_guess(other_states[i], other_goals[i], n_steps, dt)
+            guess = straight_line_guess(other_states[i], other_goals[i], n_steps, dt, omega_max)
             if fits(ideal_s, self._ego_follower_s):
                 ideals.append(self.other_opts[i].solve_ideal(
                     other_states[i], other_goals[i], other_walls, guess, log))

@@ -95,10 +95,10 @@ class AgentCost:
 class SolverSettings:
     """OSQP settings and how many SQP corrections the budget may take."""
 
-    # 3e-5: plans within ~0.5 mm of the exact QP answers (docs/performance.md), ~30 % fewer
-    # OSQP iterations than 1e-5
-    eps_abs: float = 3e-5
-    eps_rel: float = 3e-5
+    # 5e-6: every recorded closed-loop QP answer within 2 mm (p99 0.3 mm) of the exact QP
+    # answer (docs/performance.md); looser costs accuracy, tighter costs iterations
+    eps_abs: float = 5e-6
+    eps_rel: float = 5e-6
     max_iter: int = 4000
     check_termination: int = 5
     polishing: bool = False
@@ -218,8 +218,8 @@ def with_overrides(params: PlannerParams, overrides: dict[str, Any]) -> PlannerP
         else:
             top[key] = value
     names = {f.name for f in dataclasses.fields(params)}
-    for key in list(top) + list(nested):
-        if key not in names:
+    for key in overrides:
+        if key.partition('.')[0] not in names:
             raise ValueError(f'unknown planner parameter {key!r}')
     for head, sub in nested.items():
         child = getattr(params, head)
@@ -228,7 +228,8 @@ def with_overrides(params: PlannerParams, overrides: dict[str, Any]) -> PlannerP
         child_names = {f.name for f in dataclasses.fields(child)}
         for k in sub:
             if k not in child_names:
-                raise ValueError(f'unknown planner parameter {head}.{k!r}')
+                dotted = f'{head}.{k}'
+                raise ValueError(f'unknown planner parameter {dotted!r}')
         if head in ('ego', 'other'):
             sub = {k: (None if k == 'budget' and v is not None and v < 0 else v)
                    for k, v in sub.items()}

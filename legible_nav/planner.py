@@ -13,11 +13,12 @@ import math
 import time
 
 from legible_nav import dynamics
-from legible_nav.ibr import constant_velocity_positions, IBRSolver
+from legible_nav.ibr import IBRSolver
 from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult
 from legible_nav.params import method_preset, PlannerParams
 from legible_nav.qp import wall_rows
-from legible_nav.safety import braking_controls, magnitude_problem, PlanningFrame, SafetyLayer
+from legible_nav.safety import (braking_controls, constant_velocity_positions,
+                                magnitude_problem, PlanningFrame, SafetyLayer)
 from legible_nav.trajopt import goal_heading_near
 import numpy as np
 
@@ -33,11 +34,14 @@ class InvalidObservation(ValueError):
 
 def validate_observation(obs: Observation) -> None:
     """Raise InvalidObservation naming the first non-finite input."""
-    for name, value in (('robot_state', obs.robot_state), ('robot_goal', obs.robot_goal),
-                        ('human_states', obs.human_states),
-                        ('peripheral_states', obs.peripheral_states)):
-        if not np.all(np.isfinite(value)):
-            raise InvalidObservation(f'{name} is not finite: {np.asarray(value).tolist()}')
+    arrays = (('robot_state', obs.robot_state), ('robot_goal', obs.robot_goal),
+              ('human_states', obs.human_states), ('peripheral_states', obs.peripheral_states))
+    # One sum per array: finite sums (nearly always) mean finite entries; only otherwise is
+    # each array searched (a sum can also overflow: then nothing is found and nothing raised).
+    if not math.isfinite(sum(float(np.sum(value)) for _, value in arrays)):
+        for name, value in arrays:
+            if not np.all(np.isfinite(value)):
+                raise InvalidObservation(f'{name} is not finite: {np.asarray(value).tolist()}')
     if obs.human_goals is not None:
         if len(obs.human_goals) != len(obs.human_states):
             raise InvalidObservation(f'{len(obs.human_goals)} human goals for '

@@ -9,9 +9,13 @@ instance. Every entry that can ever be nonzero is in the pattern, even when a va
 the first linearisation (scipy constructors would drop such entries, so the CSC arrays are
 built by hand from a fixed entry list).
 
-Decision vector z = [x_1..x_N (4N), u_0..u_{N-1} (2N), collision slack (M N),
-wall slack (W N), budget slack (1 if budget)]. x_0 is the measured state: a constant, never
-constrained (algorithm.md §1, deviation from the reference).
+Decision vector z = [x_1..x_N (4N), collision slack (M N), wall slack (W N), budget slack
+(1 if budget)]. x_0 is the measured state: a constant, never constrained (algorithm.md §1,
+deviation from the reference). The controls are not decision variables: heading and speed
+integrate them exactly (theta_{t+1} = theta_t + dt omega_t, v_{t+1} = v_t + dt a_t), so
+u_t = (x_{t+1} - x_t)[theta, v] / dt is substituted into the cost, the control box and the
+position dynamics. The QP is the same problem with 2N fewer variables and 2N fewer rows;
+OSQP needs fewer and cheaper iterations on it (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -34,14 +38,19 @@ OK_STATUSES = ('solved', 'solved inaccurate')
 # rarely differ from its default 0.1 by the factor 5 that triggers an update; starting at
 # 0.3 takes ~40 % fewer iterations over recorded closed-loop QPs (docs/performance.md).
 OSQP_RHO = 0.3
+# ADMM relaxation and the adaptive-rho interval (OSQP: 1.6 and 50 iterations). On the recorded
+# closed-loop QPs of the benchmark set, 1.4 and 25 take ~19 % fewer iterations at the same
+# tolerance, with the answers as close to the exact ones (docs/performance.md).
+OSQP_ALPHA = 1.4
+OSQP_RHO_INTERVAL = 25
 # The exact penalty on budget slack when the budget is soft: larger than any budget
 # multiplier seen in practice, so the slack is zero whenever the budget can be met. The
 # budget is hard (slack fixed at 0) unless a hard solve fails: a linear cost this large
 # dominates OSQP's cost scaling and makes every solve several times slower, even when the
 # budget is inactive (docs/performance.md).
 BUDGET_SLACK_PENALTY = 1e4
-_A_PATTERN = ((0, 0), (1, 1), (2, 2), (3, 3), (0, 2), (0, 3), (1, 2), (1, 3))
-_B_PATTERN = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (3, 1))
+# Heading and speed components of a state.
+_TH, _V = 2, 3
 
 
 @dataclass(frozen=True)
@@ -113,13 +122,15 @@ class TrajectoryQP:
         self.wall_slack_weight = wall_slack_weight
         n_steps, m_oth, w_walls = shape.horizon, shape.n_others, shape.n_walls
         self.N, self.M, self.W = n_steps, m_oth, w_walls
-        self.ox, self.ou = 0, 4 * n_steps
-        self.oe = 6 * n_steps
+        self.ox = 0
+        self.oe = 4 * n_steps
         self.os = self.oe + m_oth * n_steps
         self.ob = self.os + w_walls * n_steps
         self.n = self.ob + (1 if shape.budget else 0)
-        self.r_dyn, self.r_u, self.r_v = 0, 4 * n_steps, 6 * n_steps
-        self.r_col = 7 * n_steps
+        # rows: position dynamics (x, y of each step), control box (omega, a of each step),
+        # speed bounds, collision, [eps >= 0], wall, wall slack >= 0, budget
+        self.r_dyn, self.r_u, self.r_v = 0, 2 * n_steps, 4 * n_steps
+        self.r_col = 5 * n_steps
         self.r_e = self.r_col + m_oth * n_steps
         # eps >= 0 rows: redundant when eps has only its quadratic cost (the optimum of
         # min w eps^2 s.t. eps >= -g is max(0, -g) anyway), so left out; kept when w = 0.
@@ -134,7 +145,7 @@ class TrajectoryQP:
         self._solver: _CompiledSolver | None = None
         self._osqp: osqp.OSQP | None = None
         self._last_lam = 0.0
-        self._speed_bounds_v0 = math.nan
+        self._bounds_x0 = (math.nan, math.nan)
         # warm start bookkeeping: the last linearisation point, answer and OSQP primal
         self._last_lin: np.ndarray | None = None
         self._last_states: np.ndarray | None = None
@@ -148,21 +159,32 @@ class TrajectoryQP:
     def _build_pattern(self) -> None:
         n_steps, m_oth, w_walls = self.N, self.M, self.W
         t_all = np.arange(n_steps)            # dynamics step index 0..N-1
+        t1 = np.arange(1, n_steps)            # steps whose x_t is a variable (not x_0)
+        xy = np.arange(2)
         a_ent = _Entries()
-        rr = self.r_dyn + 4 * t_all[:, None] + np.arange(4)[None, :]
-        a_ent.add('dyn_I', rr, self.ox + 4 * t_all[:, None] + np.arange(4)[None, :])
-        ai = np.array([p[0] for p in _A_PATTERN])
-        aj = np.array([p[1] for p in _A_PATTERN])
-        t1 = np.arange(1, n_steps)
-        a_ent.add('dyn_A', self.r_dyn + 4 * t1[:, None] + ai[None, :],
-                  self.ox + 4 * (t1[:, None] - 1) + aj[None, :])
-        bi = np.array([p[0] for p in _B_PATTERN])
-        bk = np.array([p[1] for p in _B_PATTERN])
-        a_ent.add('dyn_B', self.r_dyn + 4 * t_all[:, None] + bi[None, :],
-                  self.ou + 2 * t_all[:, None] + bk[None, :])
-        a_ent.add('u_I', self.r_u + np.arange(2 * n_steps), self.ou + np.arange(2 * n_steps))
+        # Position dynamics of step t (rows 2t, 2t+1):
+        # p_{t+1} - p_t - J_theta theta_t - J_v v_t - J_omega omega_t - J_a a_t = c_t with
+        # omega_t, a_t the differences of theta, v over dt: entries p_{t+1}, p_t, theta_t,
+        # v_t, theta_{t+1}, v_{t+1} (those of x_t only for t >= 1).
+        rows_all = self.r_dyn + 2 * t_all[:, None] + xy[None, :]
+        rows_t1 = self.r_dyn + 2 * t1[:, None] + xy[None, :]
+        a_ent.add('dyn_next_p', rows_all, self._px(t_all[:, None] + 1, 0) + xy[None, :])
+        a_ent.add('dyn_prev_p', rows_t1, self._px(t1[:, None], 0) + xy[None, :])
+        for name, comp, later in (('dyn_th', _TH, False), ('dyn_v', _V, False),
+                                  ('dyn_th_next', _TH, True), ('dyn_v_next', _V, True)):
+            if later:
+                a_ent.add(name, rows_all, np.broadcast_to(
+                    self._px(t_all[:, None] + 1, comp), rows_all.shape))
+            else:
+                a_ent.add(name, rows_t1, np.broadcast_to(
+                    self._px(t1[:, None], comp), rows_t1.shape))
+        # Control box of step t (rows r_u + 2t + k): the heading / speed difference over dt.
+        comps = np.array([_TH, _V])
+        rows_u = self.r_u + 2 * t_all[:, None] + np.arange(2)[None, :]
+        a_ent.add('u_next', rows_u, self._px(t_all[:, None] + 1, 0) + comps[None, :])
+        a_ent.add('u_prev', rows_u[1:], self._px(t1[:, None], 0) + comps[None, :])
         steps = np.arange(1, n_steps + 1)
-        a_ent.add('v_I', self.r_v + steps - 1, self._px(steps, 3))
+        a_ent.add('v_I', self.r_v + steps - 1, self._px(steps, _V))
         if m_oth:
             mm, tt = np.meshgrid(np.arange(m_oth), steps, indexing='ij')
             rows = self.r_col + mm * n_steps + tt - 1
@@ -182,9 +204,9 @@ class TrajectoryQP:
                       self.os + np.arange(w_walls * n_steps))
         if self.shape.budget:
             cols = np.concatenate([
-                np.stack([self._px(steps, 0), self._px(steps, 1), self._px(steps, 3)],
+                np.stack([self._px(steps, 0), self._px(steps, 1), self._px(steps, _V)],
                          axis=-1).ravel(),
-                [self._px(n_steps, 2), self.ob]])
+                [self._px(n_steps, _TH), self.ob]])
             a_ent.add('budget', np.full(cols.size, self.r_b), cols)
             a_ent.add('b_I', [self.r_b + 1], [self.ob])
         self.a_entries = a_ent
@@ -192,47 +214,67 @@ class TrajectoryQP:
 
         p_ent = _Entries()
         p_ent.add('diag', np.arange(self.n), np.arange(self.n))
+        # The control cost couples consecutive headings and speeds; the budget's Hessian
+        # couples consecutive positions (and speeds: those entries are shared).
+        p_ent.add('ctl_off', self._px(t1[:, None], 0) + comps[None, :],
+                  self._px(t1[:, None] + 1, 0) + comps[None, :])
         if self.shape.budget:
-            t_pair = np.arange(1, n_steps)
-            rows = np.concatenate([self._px(t_pair, 0), self._px(t_pair, 1),
-                                   self._px(np.arange(1, n_steps - 1), 3)])
-            p_ent.add('budget_off', rows, rows + 4)
+            p_ent.add('pos_off', self._px(t1[:, None], 0) + xy[None, :],
+                      self._px(t1[:, None] + 1, 0) + xy[None, :])
         self.p_entries = p_ent
         self.p_indices, self.p_indptr, self.p_perm = p_ent.csc_structure((self.n, self.n))
 
     # --------------------------------------------------------- constant values
     def _build_constant_values(self) -> None:
         """Cost values and matrix entries that never change for this agent and shape."""
-        c, n_steps = self.cost, self.N
+        c, n_steps, dt = self.cost, self.N, self.dt
         beta = c.trust_weight
+        # Control cost and control trust region, per step and control (N, 2):
+        # w_t (s_{t+1} - s_t)^2 / dt^2 with w_t = mu^(t+1) R + beta.
+        mark = c.markup ** np.arange(1, n_steps + 1)
+        ctl_w = np.stack([mark * c.control_weights[0] + beta,
+                          mark * c.control_weights[1] + beta], -1)
+        self.ctl_w = ctl_w
+        curv = 2.0 * ctl_w / (dt * dt)            # OSQP's P is twice the quadratic form
         diag = np.zeros(self.n)
-        diag[:4 * n_steps] = 2 * beta
+        states_diag = np.full((n_steps, 4), 2.0 * beta)
+        states_diag[:, 2:] += curv                # s_{t+1} of step t's term
+        states_diag[:-1, 2:] += curv[1:]          # s_t of step t's term (t >= 1)
+        diag[:4 * n_steps] = states_diag.ravel()
         diag[self._px(n_steps, 0)] += 2 * c.goal_weights[0]
         diag[self._px(n_steps, 1)] += 2 * c.goal_weights[1]
-        mark = c.markup ** np.arange(1, n_steps + 1)
-        diag[self.ou:self.ou + 2 * n_steps:2] = 2 * (mark * c.control_weights[0] + beta)
-        diag[self.ou + 1:self.ou + 2 * n_steps:2] = 2 * (mark * c.control_weights[1] + beta)
         disc = c.slack_weight * c.slack_discount ** np.arange(1, n_steps + 1)
         if self.M:
             diag[self.oe:self.os] = 2 * np.tile(disc, self.M)
         if self.W:
             diag[self.os:self.ob] = 2 * self.wall_slack_weight
+        blocks = self.p_entries.blocks
         p_base = np.zeros(self.p_entries.count)
-        p_base[self.p_entries.blocks['diag']] = diag
+        p_base[blocks['diag']] = diag
+        p_base[blocks['ctl_off']] = -curv[1:].ravel()     # pairs (s_t, s_{t+1}), t >= 1
         self.p_base = p_base
         self.p_hess = np.zeros(self.p_entries.count)
         if self.shape.budget:
             self.hess_diag, self.hess_off = budget_hessian(n_steps, c.inconvenience_weights)
             hd = np.zeros(self.n)
             hd[:4 * n_steps] = self.hess_diag.ravel()
-            self.p_hess[self.p_entries.blocks['diag']] = hd
-            self.p_hess[self.p_entries.blocks['budget_off']] = self.hess_off
+            self.p_hess[blocks['diag']] = hd
+            k = n_steps - 1
+            self.p_hess[blocks['pos_off']] = np.stack(
+                [self.hess_off[:k], self.hess_off[k:2 * k]], -1).ravel()
+            speed_off = np.zeros((k, 2))
+            speed_off[:k - 1, 1] = self.hess_off[2 * k:]      # (v_t, v_{t+1}), t <= N-2
+            self.p_hess[blocks['ctl_off']] = speed_off.ravel()
+        # q's constant part: the control cost's cross term with the measured s_0 (step 0),
+        # scaled by s_0 at each solve; the goal terms are added per solve.
+        self.q_s0 = -curv[0]
 
         a_data = np.zeros(self.a_entries.count)
         b = self.a_entries.blocks
-        a_data[b['dyn_I']] = 1.0
-        a_data[b['dyn_B']] = np.tile([0, 0, 0, 0, -self.dt, -self.dt], n_steps)
-        a_data[b['u_I']] = 1.0
+        a_data[b['dyn_next_p']] = 1.0
+        a_data[b['dyn_prev_p']] = -1.0
+        a_data[b['u_next']] = 1.0
+        a_data[b['u_prev']] = -1.0
         a_data[b['v_I']] = 1.0
         if self.M and self.keep_eps_rows:
             a_data[b['e_I']] = 1.0
@@ -245,8 +287,10 @@ class TrajectoryQP:
         lo = np.full(self.m, -INF)
         hi = np.full(self.m, INF)
         lim = self.limits
-        lo[self.r_u:self.r_v] = np.tile([-lim.omega_max, -lim.accel_max], n_steps)
-        hi[self.r_u:self.r_v] = np.tile([lim.omega_max, lim.accel_max], n_steps)
+        # control box as differences: s_{t+1} - s_t in dt [-max, max] (step 0 per solve)
+        self.u_step = dt * np.array([lim.omega_max, lim.accel_max])
+        lo[self.r_u:self.r_v] = np.tile(-self.u_step, n_steps)
+        hi[self.r_u:self.r_v] = np.tile(self.u_step, n_steps)
         lo[self.r_e:self.r_wall] = 0.0
         lo[self.r_s:self.r_b] = 0.0
         if self.shape.budget:
@@ -265,8 +309,8 @@ class TrajectoryQP:
 
         Every solve writes only the entries that change, through precomputed positions, into
         arrays already in CSC order (no permutation, no allocation). Positions that have no
-        pattern entry (the A block of step 0, whose state is the constant x_0; the budget
-        gradient's unused components) point at one extra dump slot past the end.
+        pattern entry (the heading and speed of step 0, which are the constant x_0; the
+        budget gradient's unused components) point at one extra dump slot past the end.
         """
         n_steps, m_oth, w_walls = self.N, self.M, self.W
         count = self.a_entries.count
@@ -274,21 +318,27 @@ class TrajectoryQP:
         pos = np.empty(count, np.int64)
         pos[self.a_perm] = np.arange(count)
         blk = self.a_entries.blocks
-        # Dynamics: displacement derivatives in the layout of _stack_dynamics, (4, N, 2) for
-        # (dz, dz/dv, dz/domega, dz/da) x (real, imag); the A entries of step 0 do not exist.
-        dyn_a = np.full((n_steps, 8), dump, np.int64)
-        dyn_a[1:] = pos[blk['dyn_A']].reshape(n_steps - 1, 8)
-        dyn_b = pos[blk['dyn_B']].reshape(n_steps, 6)
-        a_col = {p: i for i, p in enumerate(_A_PATTERN)}
-        b_col = {p: i for i, p in enumerate(_B_PATTERN)}
-        self.pos_dyn = np.stack([
-            np.stack([dyn_a[:, a_col[(1, 2)]], dyn_a[:, a_col[(0, 2)]]], -1),   # dz
-            np.stack([dyn_a[:, a_col[(0, 3)]], dyn_a[:, a_col[(1, 3)]]], -1),   # dz/dv
-            np.stack([dyn_b[:, b_col[(0, 0)]], dyn_b[:, b_col[(1, 0)]]], -1),   # dz/domega
-            np.stack([dyn_b[:, b_col[(0, 1)]], dyn_b[:, b_col[(1, 1)]]], -1)])  # dz/da
-        # A holds -A_t and -B_t; d(px)/dtheta = -Im dz, so that one entry keeps its sign.
-        self.sign_dyn = -np.ones((4, n_steps, 2))
-        self.sign_dyn[0, :, 1] = 1.0
+        # Dynamics coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) x step x (x row, y row),
+        # in the layout of the complex (4, N) array _dynamics_coefficients makes.
+        coef = np.full((4, n_steps, 2), dump, np.int64)
+        coef[0, 1:] = pos[blk['dyn_th']].reshape(n_steps - 1, 2)
+        coef[1, 1:] = pos[blk['dyn_v']].reshape(n_steps - 1, 2)
+        coef[2] = pos[blk['dyn_th_next']].reshape(n_steps, 2)
+        coef[3] = pos[blk['dyn_v_next']].reshape(n_steps, 2)
+        self.pos_dyn = coef
+        # (theta_t, v_t, theta_{t+1}, v_{t+1}) coefficients from (dz, dz/dv, dz/domega,
+        # dz/da): the row is p_{t+1} - p_t - i dz theta_t - dz/dv v_t
+        # - dz/domega (theta_{t+1} - theta_t) / dt - dz/da (v_{t+1} - v_t) / dt.
+        # The last four rows give (i dz, dz/dv, dz/domega, dz/da), for the exact plan.
+        inv_dt = 1.0 / self.dt
+        self.dyn_mix = np.array([[-1j, 0, inv_dt, 0],
+                                 [0, -1, 0, inv_dt],
+                                 [0, 0, -inv_dt, 0],
+                                 [0, 0, 0, -inv_dt],
+                                 [1j, 0, 0, 0],
+                                 [0, 1, 0, 0],
+                                 [0, 0, 1, 0],
+                                 [0, 0, 0, 1]], complex)
         if m_oth:
             self.pos_col = pos[blk['col']].reshape(m_oth, n_steps, 3).copy()
             self.col_coef = np.empty((m_oth, n_steps, 3))
@@ -323,15 +373,12 @@ class TrajectoryQP:
             self.pos_budget_flat = grid.ravel()
         self.ax_work = np.append(self.a_data[self.a_perm], 0.0)
         self.ax = self.ax_work[:count]
-        self.ax_work[pos[blk['dyn_A']].reshape(n_steps - 1, 8)[:, :4]] = -1.0   # -I of A_t
         if self.shape.budget:
             self.pos_budget_slack = pos[blk['budget']][-1]
             self.ax_work[self.pos_budget_slack] = -1.0
             self._budget_scale = 1.0
         if w_walls:
             self.ax_work[pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., 2]] = 1.0
-        self.lo[:4 * n_steps] = 0.0      # theta and v rows of c_t stay 0 for t >= 1
-        self.hi[:4 * n_steps] = 0.0
         self.px_base = self.p_base[self.p_perm]
         self.px_hess = self.p_hess[self.p_perm]
         self.reach = self.limits.accel_max * self.dt * np.arange(1, n_steps + 1)
@@ -385,31 +432,44 @@ class TrajectoryQP:
         lam = float(budget_multiplier) if self.shape.budget else 0.0
         ax_work, lo, hi, q = self.ax_work, self.lo, self.hi, self.q
         nx = 4 * n_steps
+        dt = self.dt
 
-        # Dynamics rows x_{t+1} - A_t x_t - B_t u_t = c_t (x_0 = xbar_0 moves to the right).
+        # Position dynamics rows: p_{t+1} - p_t - (derivatives) . (x_t, u_t) = c_t, with the
+        # controls written as heading / speed differences (module docstring).
         th, v = lin_states[:-1, 2], lin_states[:-1, 3]
         om, acc = lin_controls[:, 0], lin_controls[:, 1]
-        parts = dynamics.linearize_parts(th, v, om, acc, self.dt)
-        self._lin = (lin_states, lin_controls, parts)
-        ax_work[self.pos_dyn] = self.sign_dyn * parts.view(float).reshape(4, n_steps, 2)
-        # c_t = f - A xbar - B ubar; only its position part is nonzero (theta and v are
-        # linear): the displacement minus its first-order terms. For t = 0, x_0 = xbar_0
-        # is a constant and moves to the right-hand side.
-        rhs = parts[0] * (1.0 - 1j * th) - parts[1] * v - parts[2] * om - parts[3] * acc
-        rhs[0] += complex(lin_states[0, 0], lin_states[0, 1]) + 1j * parts[0, 0] * th[0] \
-            + parts[1, 0] * v[0]
-        lo[0:nx:4] = rhs.real
-        lo[1:nx:4] = rhs.imag
-        lo[2], lo[3] = lin_states[0, 2], lin_states[0, 3]
-        hi[:nx] = lo[:nx]
-        v0 = float(x0[3])
-        if v0 != self._speed_bounds_v0:
-            # Speed bounds on future states, loosened to what the limits can reach from a
-            # measured speed outside them (so a noisy x_0 never makes the QP infeasible).
+        parts = dynamics.linearize_parts(th, v, om, acc, dt)
+        # one product gives the row coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) and the
+        # derivatives (i dz, dz/dv, dz/domega, dz/da) of the position step
+        mixed = self.dyn_mix @ parts
+        coef, deriv = mixed[:4], mixed[4:]
+        ax_work[self.pos_dyn] = coef.view(float).reshape(4, n_steps, 2)
+        # c_t = f - A xbar - B ubar (position part): the displacement minus its first-order
+        # terms at the linearisation point
+        lin4 = np.concatenate((lin_states[:-1, 2:], lin_controls), axis=1).T
+        rhs = parts[0] - (deriv * lin4).sum(axis=0)
+        self._lin = (lin_states, lin_controls, deriv, rhs)
+        dyn_rows = rhs.view(float)
+        lo[:2 * n_steps] = dyn_rows
+        hi[:2 * n_steps] = dyn_rows
+        # Step 0: x_0 = xbar_0 is a constant; p_0 and its heading and speed terms move to
+        # the right-hand side.
+        first = rhs[0] + complex(lin_states[0, 0], lin_states[0, 1]) \
+            - coef[0, 0] * th[0] - coef[1, 0] * v[0]
+        lo[0] = hi[0] = first.real
+        lo[1] = hi[1] = first.imag
+        x0_th_v = (float(x0[2]), float(x0[3]))
+        if x0_th_v != self._bounds_x0:
+            # Step 0's control box is on theta_1 - theta_0 and v_1 - v_0; speed bounds on
+            # future states, loosened to what the limits can reach from a measured speed
+            # outside them (so a noisy x_0 never makes the QP infeasible).
+            th0, v0 = x0_th_v
+            lo[self.r_u], hi[self.r_u] = th0 - self.u_step[0], th0 + self.u_step[0]
+            lo[self.r_u + 1], hi[self.r_u + 1] = v0 - self.u_step[1], v0 + self.u_step[1]
             lim = self.limits
             lo[self.r_v:self.r_col] = np.minimum(lim.v_min, v0 + self.reach)
             hi[self.r_v:self.r_col] = np.maximum(lim.v_max, v0 - self.reach)
-            self._speed_bounds_v0 = v0
+            self._bounds_x0 = x0_th_v
 
         if self.M:
             r2 = c.collision_radius ** 2
@@ -439,9 +499,16 @@ class TrajectoryQP:
             ax_work[self.pos_wall] = walls[:, None, :2]
             lo[self.r_wall:self.r_s] = np.repeat(walls[:, 2], n_steps)
 
+        # Linear cost: trust region -2 beta xbar on the states, -2 beta ubar . u on the
+        # controls (u_t = (s_{t+1} - s_t) / dt), step 0's control cost with the measured s_0,
+        # the goal.
         beta = c.trust_weight
-        np.multiply(lin_states[1:], -2.0 * beta, out=q[:nx].reshape(n_steps, 4))
-        np.multiply(lin_controls, -2.0 * beta, out=q[self.ou:self.oe].reshape(n_steps, 2))
+        qs = q[:nx].reshape(n_steps, 4)
+        np.multiply(lin_states[1:], -2.0 * beta, out=qs)
+        ctl = lin_controls * (-2.0 * beta / dt)
+        qs[:, 2:] += ctl
+        qs[:-1, 2:] -= ctl[1:]
+        qs[0, 2:] += self.q_s0 * lin_states[0, 2:]
         q[self.goal_cols[0]] -= 2 * c.goal_weights[0] * goal[0]
         q[self.goal_cols[1]] -= 2 * c.goal_weights[1] * goal[1]
         if self.shape.budget:
@@ -490,7 +557,6 @@ class TrajectoryQP:
                 # trust region keeps the answer near it (~15 % fewer iterations there).
                 start = self._last_z.copy()      # (its slack part backs the last answer)
                 start[:nx] = lin_states[1:].ravel()
-                start[self.ou:self.oe] = lin_controls.ravel()
                 self._solver.warm_start(start)
         self._last_lin = lin_states
         self._solver.solve()
@@ -522,7 +588,8 @@ class TrajectoryQP:
         solver.setup(p_mat, self.q, a_mat, self.lo, self.hi, verbose=False,
                      eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
                      check_termination=s.check_termination, polishing=s.polishing,
-                     warm_starting=True, eps_prim_inf=1e-6, eps_dual_inf=1e-6, rho=OSQP_RHO)
+                     warm_starting=True, eps_prim_inf=1e-6, eps_dual_inf=1e-6, rho=OSQP_RHO,
+                     alpha=OSQP_ALPHA, adaptive_rho_interval=OSQP_RHO_INTERVAL)
         self._osqp = solver
         # The compiled solver behind the Python wrapper: its update/solve calls skip the
         # wrapper's per-call checks and result objects (~0.05 ms per QP, a tenth of a QP).
@@ -547,12 +614,12 @@ class TrajectoryQP:
             if status in OK_STATUSES:
                 status = 'non-finite solution'
         if ok:
-            states, controls = self._exact_plan(x0, z[self.ou:self.oe].reshape(n_steps, 2))
+            states, controls = self._exact_plan(x0, z[:4 * n_steps].reshape(n_steps, 4))
         else:
             states = np.empty((n_steps + 1, 4))
             states[0] = x0
             states[1:] = z[:4 * n_steps].reshape(n_steps, 4)
-            controls = z[self.ou:self.oe].reshape(n_steps, 2)
+            controls = np.full((n_steps, 2), np.nan)
         budget_slack = float(z[self.ob]) if self.shape.budget else 0.0
         dual = 0.0
         if self.shape.budget and ok:
@@ -563,64 +630,47 @@ class TrajectoryQP:
                           budget_slack=budget_slack, budget_dual=dual, status=status,
                           iterations=int(info.iter), solve_ms=1e3 * info.run_time)
 
-    def _exact_plan(self, x0: np.ndarray, controls: np.ndarray
+    def _exact_plan(self, x0: np.ndarray, osqp_states: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
         """
-        Make OSQP's controls exactly feasible, and roll them out (linearised, exactly).
+        Make OSQP's answer exactly feasible, and roll it out (linearised, exactly).
 
         ADMM meets constraints only to its tolerance; the plan handed on must meet the box
-        and the linearised dynamics exactly. theta and v are linear in the controls
-        (cumulative sums); the position increments are the linearised displacements.
+        and the linearised dynamics exactly. The controls are the differences over dt of
+        OSQP's headings and (bounded) speeds, clipped to the box; theta and v are x_0 plus dt
+        times their cumulative sums; the position increments are the linearised
+        displacements.
         """
-        lin_states, lin_controls, parts = self._lin
-        dt = self.dt
-        u = np.minimum(np.maximum(controls, self.u_min), self.u_max)
-        base = lin_states[0]
-        # theta and v: x_0 plus dt times the cumulative controls, (N, 2) at once
-        th_v = u.cumsum(axis=0)
-        th_v *= dt
-        th_v += base[2:]
-        v = th_v[:, 1]
-        v_lo, v_hi = self.lo[self.r_v:self.r_col], self.hi[self.r_v:self.r_col]
-        clipped = np.minimum(np.maximum(v, v_lo), v_hi)
-        if (clipped != v).any():
-            # The speed rows too were met only to tolerance: clip the speeds into their
-            # bounds and take the accelerations between them. Clipping is 1-Lipschitz and
-            # the bounds move by at most accel_max dt per step, so these stay in the box.
-            accel = np.empty(self.N)
-            accel[0] = clipped[0] - base[3]
-            accel[1:] = clipped[1:] - clipped[:-1]
-            accel *= 1.0 / dt
-            u[:, 1] = np.minimum(np.maximum(accel, -self.limits.accel_max),
-                                 self.limits.accel_max)
-            v = u[:, 1].cumsum()
-            v *= dt
-            v += base[3]
-            th_v[:, 1] = v
-        states = np.empty((self.N + 1, 4))
-        states[1:, 2:] = th_v
-        # deviations from the linearisation point, t = 0..N-1: (theta, v, omega, a); x_0 is
-        # the linearisation point's own row 0, so its state deviation is zero
-        dev = np.empty((self.N, 4))
-        dev[0, :2] = 0.0
-        np.subtract(th_v[:-1], lin_states[1:-1, 2:], out=dev[1:, :2])
-        np.subtract(u, lin_controls, out=dev[:, 2:])
-        # position step: dz + (i dz, dz/dv, dz/domega, dz/da) . deviation
-        step = (parts_rot(parts) * dev.T).sum(axis=0)
-        step += parts[0]
+        lin_states, lin_controls, deriv, rhs = self._lin
+        dt, n_steps = self.dt, self.N
+        states = np.empty((n_steps + 1, 4))
+        states[0] = x0
+        th_v = states[:, 2:]
+        th_v[1:] = osqp_states[:, 2:]
+        # The speed rows too were met only to tolerance: speeds into their bounds first.
+        # Clipping is 1-Lipschitz and the bounds move by at most accel_max dt per step, so
+        # the accelerations between clipped speeds leave the box by tolerance at most.
+        v = th_v[1:, 1]
+        np.minimum(np.maximum(v, self.lo[self.r_v:self.r_col], out=v),
+                   self.hi[self.r_v:self.r_col], out=v)
+        u = np.subtract(th_v[1:], th_v[:-1])
+        u *= 1.0 / dt
+        clipped_u = np.minimum(np.maximum(u, self.u_min), self.u_max)
+        if (clipped_u != u).any():
+            # controls into the box; theta and v their exact integrals again (the speeds
+            # move by the accumulated clipping: tolerance-sized)
+            u = clipped_u
+            np.cumsum(u, axis=0, out=th_v[1:])
+            th_v[1:] *= dt
+            th_v[1:] += x0[2:]
+        # position step: c_t + (i dz, dz/dv, dz/domega, dz/da) . (theta_t, v_t, u_t)
+        step = (deriv * np.concatenate((th_v[:-1], u), axis=1).T).sum(axis=0)
+        step += rhs
         pos = step.cumsum()
-        pos += complex(base[0], base[1])
+        pos += complex(x0[0], x0[1])
         states[1:, 0] = pos.real
         states[1:, 1] = pos.imag
-        states[0] = x0
         return states, u
-
-
-def parts_rot(parts: np.ndarray) -> np.ndarray:
-    """(i dz, dz/dv, dz/domega, dz/da): the derivatives of the position step, (4, N)."""
-    out = parts.copy()
-    out[0] *= 1j
-    return out
 
 
 class _CompiledSolver:

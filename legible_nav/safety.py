@@ -162,6 +162,8 @@ def nearer_far_agents(others: np.ndarray, own: np.ndarray,
 def constant_velocity_positions(states: np.ndarray, horizon: int, dt: float) -> np.ndarray:
     """(H, N+1, 2) positions p + v [cos, sin] t dt of agents (H, 4) that keep their velocity."""
     states = np.asarray(states, float).reshape(-1, 4)
+    if not len(states):
+        return np.zeros((0, horizon + 1, 2))
     t = np.arange(horizon + 1) * dt
     vel = states[:, 3:4] * np.stack([np.cos(states[:, 2]), np.sin(states[:, 2])], -1)
     return states[:, None, :2] + vel[:, None, :] * t[None, :, None]

@@ -36,6 +36,12 @@ SETTLED_PLAN = 1e-4
 # Relative budget excess at which the SQP on the budget stops: well inside the 1 % the
 # planner promises for its returned plans.
 CONVERGED_BUDGET = 1e-4
+# The speed (m/s) at least at which the guess turns toward a goal behind the agent. At rest
+# the position does not depend on the heading to first order, so without a trust region
+# (OC, vIBR: beta = 0) the QP linearised there never turns, and zero controls is a local
+# minimum it stays in. 0.2 m/s was the least that turned OC around from rest (goal 5 m
+# behind); 0.3 for margin.
+TURN_GUESS_SPEED = 0.3
 
 
 @dataclass
@@ -76,17 +82,24 @@ def goal_heading_near(goal: np.ndarray, x0: np.ndarray) -> np.ndarray:
     return np.array([goal[0], goal[1], heading])
 
 
-def straight_line_guess(x0: np.ndarray, goal: np.ndarray, horizon: int, dt: float
-                        ) -> Trajectory:
+def straight_line_guess(x0: np.ndarray, goal: np.ndarray, horizon: int, dt: float,
+                        omega_max: float = Limits.omega_max) -> Trajectory:
     """
     Heading toward the goal at the current speed, zero controls, exact rollout.
 
     With zero controls the exact step is a straight line at constant speed, so the rollout
     is written in closed form (the same numbers as dynamics.rollout, without its loop).
+    A goal behind the agent (more than pi/2 off its heading) and farther than the turning
+    guess travels is turned to instead (``_turning_guess``).
     """
     heading = math.atan2(goal[1] - x0[1], goal[0] - x0[0])
-    heading = x0[2] + float(dynamics.wrap_angle(heading - x0[2]))
+    turn = float(dynamics.wrap_angle(heading - x0[2]))
     speed = float(x0[3])
+    creep = max(speed, TURN_GUESS_SPEED)
+    if abs(turn) > math.pi / 2 and \
+            math.hypot(goal[0] - x0[0], goal[1] - x0[1]) > creep * horizon * dt:
+        return _turning_guess(x0, turn, creep, horizon, dt, omega_max)
+    heading = x0[2] + turn
     travel = (speed * dt) * np.arange(horizon + 1)
     states = np.empty((horizon + 1, 4))
     states[:, 0] = x0[0] + travel * math.cos(heading)
@@ -95,6 +108,23 @@ def straight_line_guess(x0: np.ndarray, goal: np.ndarray, horizon: int, dt: floa
     states[:, 3] = speed
     states[0] = x0      # the linearisation of step 0 is always about the measured state
     return Trajectory(states, np.zeros((horizon, 2)))
+
+
+def _turning_guess(x0: np.ndarray, turn: float, speed: float, horizon: int, dt: float,
+                   omega_max: float) -> Trajectory:
+    """
+    Turn by ``turn`` at up to omega_max, at ``speed`` throughout; exact rollout.
+
+    Jumping straight to the goal heading, as the straight-line guess does, linearises at a
+    heading the agent cannot have yet; this guess is a path it can drive, along which the
+    position depends on the heading.
+    """
+    turned = np.minimum(np.arange(1, horizon + 1) * (omega_max * dt), abs(turn))
+    controls = np.zeros((horizon, 2))
+    controls[:, 0] = np.diff(turned, prepend=0.0) * (math.copysign(1.0, turn) / dt)
+    states = dynamics.rollout(np.array([x0[0], x0[1], x0[2], speed]), controls, dt)
+    states[0] = x0      # as above: step 0 about the measured state
+    return Trajectory(states, controls)
 
 
 class AgentOptimizer:
@@ -109,7 +139,7 @@ class AgentOptimizer:
         self.dt = dt
         self.settings = settings
         self.wall_slack_weight = wall_slack_weight
-        self._qps: dict[tuple[str, QPShape], TrajectoryQP] = {}
+        self._qps: dict[tuple[str, int, int, bool], TrajectoryQP] = {}
         self.budget_multiplier = 0.0
 
     def reset(self) -> None:
@@ -117,12 +147,14 @@ class AgentOptimizer:
         self._qps.clear()
         self.budget_multiplier = 0.0
 
-    def _qp(self, kind: str, shape: QPShape) -> TrajectoryQP:
-        key = (kind, shape)
+    def _qp(self, kind: str, n_others: int, n_walls: int, budget: bool) -> TrajectoryQP:
+        # a plain tuple key: hashing a frozen dataclass costs more than a small QP's set-up
+        # of values (this runs for every QP)
+        key = (kind, n_others, n_walls, budget)
         qp = self._qps.get(key)
         if qp is None:
-            qp = TrajectoryQP(shape, self.cost, self.limits, self.dt, self.settings,
-                              self.wall_slack_weight)
+            qp = TrajectoryQP(QPShape(self.horizon, n_others, n_walls, budget), self.cost,
+                              self.limits, self.dt, self.settings, self.wall_slack_weight)
             self._qps[key] = qp
         return qp
 
@@ -134,8 +166,7 @@ class AgentOptimizer:
                     init: Trajectory, log: SolveLog | None = None,
                     iterations: int | None = None) -> Trajectory:
         """Paper Problem 3 by ``ideal_iterations`` SCP iterations from ``init``."""
-        shape = QPShape(self.horizon, 0, len(walls), False)
-        qp = self._qp('ideal', shape)
+        qp = self._qp('ideal', 0, len(walls), False)
         current = init
         empty = np.zeros((0, self.horizon + 1, 2))
         for _ in range(iterations or self.cost.ideal_iterations):
@@ -179,7 +210,7 @@ class AgentOptimizer:
         with_budget = budget is not None
         n_all = len(others)
         if n_all < SCREEN_MIN_AGENTS:
-            qp = self._qp('follower', QPShape(self.horizon, n_all, len(walls), with_budget))
+            qp = self._qp('follower', n_all, len(walls), with_budget)
             return self._solve_with_budget(qp, x0, goal, walls, others, lin, budget, log)
         own = lin.states[None, 1:, :2]
         diff = own - others[:, 1:, :]
@@ -196,7 +227,7 @@ class AgentOptimizer:
         r2 = self.cost.collision_radius ** 2
         while True:
             sub = others[near]
-            qp = self._qp('follower', QPShape(self.horizon, len(sub), len(walls), with_budget))
+            qp = self._qp('follower', len(sub), len(walls), with_budget)
             sol = self._solve_with_budget(qp, x0, goal, walls, sub, lin, budget, log)
             if sol.status not in OK_STATUSES or near.all():
                 return sol

@@ -1,5 +1,8 @@
-# Shared bash for scripts/run_episode.sh and scripts/hitl.sh (source it; not executable).
+# Shared bash for scripts/run_episode.sh, hitl.sh and soak.sh (source it; not executable).
 #
+# - ln_usage: the script's usage, its header comment; ln_parse_args OPTION VARIABLE ... --
+#   ARGS...: set each VARIABLE from the value after its OPTION, --help and bad arguments
+#   handled alike in every script;
 # - ln_python: the venv's python ($LEGIBLE_NAV_VENV/bin, else the repository's .venv, else
 #   python3 on PATH);
 # - ln_node_command NAME: how to start executable NAME: `ros2 run legible_nav NAME` when
@@ -17,6 +20,34 @@ ln_config="$ln_repo/config"
 LN_STOP_TIMEOUT="${LN_STOP_TIMEOUT:-10}"   # s to wait after SIGINT, then after SIGTERM
 
 ln_log() { echo "[$(basename "$0")] $*" >&2; }
+
+# The script's header comment (from line 2 to the first line that is not a comment),
+# without the comment marks.
+ln_usage() { sed -n '2,${/^#/!q;s/^# \{0,1\}//;p}' "$0"; }
+
+# ln_parse_args OPTION VARIABLE [OPTION VARIABLE ...] -- ARGS...: for each OPTION in ARGS, set
+# VARIABLE to the argument after it (the last one given wins). -h/--help prints the usage
+# and exits 0; an unknown argument, or an option without its value, prints the usage on
+# stderr and exits 2.
+ln_parse_args() {
+  local ln_spec=() ln_i ln_var
+  while [ $# -gt 0 ] && [ "$1" != -- ]; do ln_spec+=("$1"); shift; done
+  shift
+  while [ $# -gt 0 ]; do
+    case "$1" in -h|--help) ln_usage; exit 0 ;; esac
+    ln_var=""
+    for (( ln_i = 0; ln_i < ${#ln_spec[@]}; ln_i += 2 )); do
+      if [ "$1" = "${ln_spec[ln_i]}" ]; then ln_var="${ln_spec[ln_i + 1]}"; break; fi
+    done
+    if [ -z "$ln_var" ]; then
+      ln_log "unknown argument $1"; ln_usage >&2; exit 2
+    elif [ $# -lt 2 ]; then
+      ln_log "$1 needs a value"; ln_usage >&2; exit 2
+    fi
+    printf -v "$ln_var" '%s' "$2"
+    shift 2
+  done
+}
 
 ln_python() {
   if [ -n "${LEGIBLE_NAV_VENV:-}" ] && [ -x "$LEGIBLE_NAV_VENV/bin/python" ]; then

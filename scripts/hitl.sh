@@ -20,17 +20,8 @@ scenario=head-on:0
 method=ours
 duration=0.0
 out=""
-usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
-while [ $# -gt 0 ]; do
-  case "$1" in
-    --out) out="$2"; shift 2 ;;
-    --scenario|--scenario-file) scenario="$2"; shift 2 ;;
-    --method) method="$2"; shift 2 ;;
-    --duration) duration="$2"; shift 2 ;;
-    -h|--help) usage; exit 0 ;;
-    *) ln_log "unknown argument $1"; usage >&2; exit 2 ;;
-  esac
-done
+ln_parse_args --out out --scenario scenario --scenario-file scenario --method method \
+  --duration duration -- "$@"
 case "$duration" in *.*) ;; *) duration="$duration.0" ;; esac
 case "$scenario" in
   head-on:*) ;;

@@ -22,18 +22,8 @@ scenario=head-on:0
 method=ours
 seed=0
 out=""
-usage() { sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; }
-while [ $# -gt 0 ]; do
-  case "$1" in
-    --human) human="$2"; shift 2 ;;
-    --scenario|--scenario-file) scenario="$2"; shift 2 ;;
-    --method) method="$2"; shift 2 ;;
-    --seed) seed="$2"; shift 2 ;;
-    --out) out="$2"; shift 2 ;;
-    -h|--help) usage; exit 0 ;;
-    *) ln_log "unknown argument $1"; usage >&2; exit 2 ;;
-  esac
-done
+ln_parse_args --human human --scenario scenario --scenario-file scenario --method method \
+  --seed seed --out out -- "$@"
 ln_prepare_out episode
 rm -f "$out/metrics.json"
 

@@ -20,20 +20,10 @@ minutes=""
 out=""
 method=ours
 human=ibr
-usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
-while [ $# -gt 0 ]; do
-  case "$1" in
-    --minutes) minutes="$2"; shift 2 ;;
-    --out) out="$2"; shift 2 ;;
-    --method) method="$2"; shift 2 ;;
-    --human) human="$2"; shift 2 ;;
-    -h|--help) usage; exit 0 ;;
-    *) ln_log "unknown argument $1"; usage >&2; exit 2 ;;
-  esac
-done
+ln_parse_args --minutes minutes --out out --method method --human human -- "$@"
 if ! [[ "$minutes" =~ ^[0-9]+(\.[0-9]+)?$ ]]; then
   ln_log "--minutes M is required (a number of minutes, e.g. 10 or 0.5), got '$minutes'"
-  usage >&2
+  ln_usage >&2
   exit 2
 fi
 run_s="$("$ln_py" -c "print(int(round(float('$minutes') * 60)))")"

@@ -1,8 +1,9 @@
 """
 Shared fixtures for the ROS tests: an isolated ROS environment per test, node processes.
 
-Every ROS test gets its own ``ROS_DOMAIN_ID``, reserved with a lock file so that parallel
-pytest runs on this machine (other checkouts, CI jobs) never share a domain, DDS discovery
+Every ROS test gets its own ``ROS_DOMAIN_ID``, reserved with a lock file
+(``legible_nav.nodes.ros_domains``) so that parallel pytest runs on this machine (other
+checkouts, CI jobs) and the node benchmark never share a domain, DDS discovery
 limited to this host, and ROS log files under the test's tmp_path. Nodes under test run as
 separate processes (``ros_harness.NodeProcess``) that are always stopped at the end of the
 test; the test itself may create an rclpy node in its own context (``ros_node``).
@@ -13,26 +14,17 @@ Tests marked ``ros`` are skipped, with the import error as the reason, where rcl
 from __future__ import annotations
 
 from collections.abc import Iterator
-import fcntl
-from itertools import count
 import os
 from pathlib import Path
 import subprocess
 import sys
-import tempfile
 
+from legible_nav.nodes.ros_domains import reserve_domain
 import pytest
 from ros_harness import NodeProcess, RosTestNode
 
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-
-# Domain ids whose DDS ports stay clear of Linux's ephemeral range (32768-60999) with the
-# default port scheme (port = 7400 + 250 * domain + offsets): 0-101 and 215-232. Domain 0 and
-# the lowest ids are what people's own ROS systems use, so tests take 20-101 and 215-232.
-DOMAIN_POOL = tuple(range(20, 102)) + tuple(range(215, 233))
-_LOCK_DIR = Path(tempfile.gettempdir()) / 'legible_nav_ros_domains'
-_domain_counter = count()
 
 
 def _rclpy_import_error() -> str | None:
@@ -62,23 +54,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(skip)
 
 
-def _reserve_domain() -> tuple[int, int]:
-    """Lock a domain id from the pool; return (domain id, lock file descriptor)."""
-    _LOCK_DIR.mkdir(exist_ok=True)
-    start = (os.getpid() * 7919 + next(_domain_counter)) % len(DOMAIN_POOL)
-    for k in range(len(DOMAIN_POOL)):
-        domain = DOMAIN_POOL[(start + k) % len(DOMAIN_POOL)]
-        fd = os.open(_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        return domain, fd
-    raise RuntimeError(f'all {len(DOMAIN_POOL)} test ROS domain ids are in use '
-                       f'(lock files in {_LOCK_DIR})')
-
-
 @pytest.fixture
 def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
     """
@@ -88,7 +63,7 @@ def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[st
     traffic off this host), ``ROS_LOG_DIR`` in tmp_path, and ``PYTHONPATH`` starting with the
     repository so ``python -m legible_nav.nodes.<name>`` runs the code under test.
     """
-    domain, fd = _reserve_domain()
+    domain, fd = reserve_domain()
     log_dir = tmp_path / 'ros_log'
     log_dir.mkdir()
     env = dict(os.environ)

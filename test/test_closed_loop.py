@@ -3,7 +3,7 @@
 from legible_nav import dynamics
 from legible_nav.metrics import episode_metrics, intent_reveal_time
 from legible_nav.policies import make_robot_policy
-from legible_nav.scenarios import head_on
+from legible_nav.scenarios import AgentSpec, head_on, Scenario
 from legible_nav.simulation import run_episode
 import numpy as np
 import pytest
@@ -39,11 +39,11 @@ def test_every_step_planned_without_fallback(ours_vs_ibr):
     assert all(m['fallback_steps'] == 0 for m in ours_vs_ibr)
 
 
-def heading_profile(markup: float) -> tuple[float, float]:
+def heading_profile(markup: float, run: int) -> tuple[float, float]:
     """(intent-reveal time, time of peak |dtheta/dt|) in the paper's markup study set-up."""
     policy = make_robot_policy('ours', {'ego.markup': markup,
                                         'ego.control_weights': [20.0, 20.0]})
-    result = run_episode(head_on(0), policy, 'ibr', seed=4, method='ours')
+    result = run_episode(head_on(run), policy, 'ibr', seed=4, method='ours')
     states = result.robot_states[1:]        # relative to the heading at 0.1 s (Fig. 5a)
     reveal = intent_reveal_time(states, result.dt)
     assert reveal is not None
@@ -51,9 +51,13 @@ def heading_profile(markup: float) -> tuple[float, float]:
     return reveal, float(np.argmax(rate) * result.dt)
 
 
-def test_higher_markup_turns_earlier():
-    reveal_hi, peak_hi = heading_profile(1.1)
-    reveal_lo, peak_lo = heading_profile(0.9)
+# Rotated runs of both signs: in the exactly head-on run 0 the side of passing is a tie that
+# rounding-level differences decide, and a run that passes on the other side has a different
+# heading profile altogether.
+@pytest.mark.parametrize('run', [5, 105])
+def test_higher_markup_turns_earlier(run):
+    reveal_hi, peak_hi = heading_profile(1.1, run)
+    reveal_lo, peak_lo = heading_profile(0.9, run)
     assert reveal_hi < reveal_lo
     assert peak_hi < peak_lo
 
@@ -72,3 +76,28 @@ def test_episode_states_follow_the_exact_dynamics():
     result = run_episode(head_on(2), make_robot_policy('ours'), 'ibr', seed=1)
     again = dynamics.step(result.robot_states[:-1], result.robot_controls, result.dt)
     assert np.max(np.abs(again - result.robot_states[1:])) < 1e-12
+
+
+def at_rest_facing_away(goal_x: float, goal_tolerance: float) -> Scenario:
+    """Robot at rest at the origin facing -x, goal at (goal_x, 0); a far human at rest."""
+    far_human = AgentSpec.make([0.0, 20.0, 0.0, 0.0], [0.0, 20.0])
+    robot = AgentSpec.make([0.0, 0.0, np.pi, 0.0], [goal_x, 0.0])
+    return Scenario(name='facing-away', robot=robot, humans=(far_human,), duration=8.0,
+                    goal_tolerance=goal_tolerance)
+
+
+@pytest.mark.parametrize('method', ['ours', 'oc', 'vibr'])
+def test_robot_at_rest_turns_around_and_reaches_a_goal_behind_it(method):
+    # OC and vIBR (no trust region) used to stay put: zero controls are a local minimum at
+    # rest, and the guess heading straight at the goal led their SCP into it
+    result = run_episode(at_rest_facing_away(5.0, goal_tolerance=0.2), make_robot_policy(method),
+                         'constant_velocity', noise=0.0, method=method)
+    assert np.hypot(*(result.robot_states[-1, :2] - result.robot_goal[:2])) <= 0.2
+
+
+@pytest.mark.parametrize('method', ['ours', 'oc', 'vibr'])
+def test_robot_at_rest_on_its_goal_facing_away_stays_there(method):
+    # the zero offset to the goal points along +x, behind the robot: no turning around
+    result = run_episode(at_rest_facing_away(0.0, goal_tolerance=0.0), make_robot_policy(method),
+                         'constant_velocity', noise=0.0, method=method)
+    assert np.max(np.hypot(*result.robot_states[:, :2].T)) < 0.01

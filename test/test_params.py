@@ -45,9 +45,12 @@ def test_overrides_by_dotted_key():
                                                'ego.budget': -1, 'solver.eps_abs': 1e-4})
     assert p.ego.markup == 1.1 and p.ibr_rounds == 2 and p.ego.budget is None
     assert p.solver.eps_abs == 1e-4
-    with pytest.raises(ValueError, match="unknown planner parameter 'nope'"):
-        with_overrides(p, {'nope': 1})
-    with pytest.raises(ValueError, match='ego.*typo'):
-        with_overrides(p, {'ego.typo': 1})
     with pytest.raises(ValueError, match='unknown method'):
         method_preset('fast')
+
+
+@pytest.mark.parametrize('key', ['nope', 'ego.typo', 'typo.markup', 'solver.eps.abs'])
+def test_unknown_override_is_named_by_its_whole_quoted_dotted_key(key):
+    with pytest.raises(ValueError) as err:
+        with_overrides(method_preset('ours'), {key: 1})
+    assert str(err.value) == f"unknown planner parameter '{key}'"

@@ -71,7 +71,7 @@ def test_reference_keeps_the_budget_exactly_as_a_quadratic_constraint(head_on_st
 
 def _ibr_inputs(planner, obs):
     """Return what Planner.plan hands IBR for obs (in the robot-centred frame)."""
-    from legible_nav.ibr import constant_velocity_positions
+    from legible_nav.safety import constant_velocity_positions
     from legible_nav.qp import wall_rows
     from legible_nav.safety import PlanningFrame
     from legible_nav.trajopt import goal_heading_near

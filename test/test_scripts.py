@@ -1,4 +1,4 @@
-"""scripts/run_episode.sh and scripts/hitl.sh end to end, and scripts/common.sh's choices."""
+"""The node scripts end to end, their arguments, and scripts/common.sh's choices."""
 
 import json
 import os
@@ -147,11 +147,42 @@ def test_common_sh_keeps_dds_on_this_host_in_its_own_domain_unless_told(tmp_path
     assert _common(snippet, env) == '7 SUBNET'
 
 
-def test_scripts_reject_unknown_arguments(tmp_path):
+NODE_SCRIPTS = ('run_episode.sh', 'hitl.sh', 'soak.sh')
+
+
+def _run_script(script: str, args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
     env = {'PATH': '/usr/bin:/bin', 'HOME': str(tmp_path), 'LEGIBLE_NAV_VENV': str(VENV)}
-    for script in ('run_episode.sh', 'hitl.sh'):
-        done = subprocess.run(['bash', str(REPO / 'scripts' / script), '--fast'],
-                              capture_output=True, text=True, timeout=60, env=env,
-                              cwd=tmp_path)
-        assert done.returncode == 2 and 'unknown argument --fast' in done.stderr
-        assert 'Usage:' in done.stderr
+    return subprocess.run(['bash', str(REPO / 'scripts' / script), *args],
+                          capture_output=True, text=True, timeout=60, env=env, cwd=tmp_path)
+
+
+@pytest.mark.parametrize('script', NODE_SCRIPTS)
+def test_scripts_reject_unknown_arguments(script, tmp_path):
+    done = _run_script(script, ['--fast'], tmp_path)
+    assert done.returncode == 2 and 'unknown argument --fast' in done.stderr
+    assert 'Usage:' in done.stderr
+
+
+@pytest.mark.parametrize('script', NODE_SCRIPTS)
+def test_scripts_refuse_an_option_without_its_value(script, tmp_path):
+    done = _run_script(script, ['--out'], tmp_path)
+    assert done.returncode == 2 and '--out needs a value' in done.stderr
+    assert 'Usage:' in done.stderr
+
+
+@pytest.mark.parametrize('script', NODE_SCRIPTS)
+def test_script_help_prints_its_header_comment_and_nothing_else(script, tmp_path):
+    lines = (REPO / 'scripts' / script).read_text().splitlines()[1:]
+    header = [re.sub(r'^# ?', '', line) for line in
+              lines[:next(i for i, line in enumerate(lines) if not line.startswith('#'))]]
+    done = _run_script(script, ['--help'], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == header
+    assert header[0] and any(line.startswith(f'Usage: scripts/{script}') for line in header)
+
+
+def test_common_sh_parses_each_option_into_its_variable(tmp_path):
+    env = {'PATH': '/usr/bin:/bin', 'HOME': str(tmp_path), 'LEGIBLE_NAV_VENV': str(VENV)}
+    snippet = ('a=default; b=""; ln_parse_args --a a --a-file a --b b -- '
+               '--b 2 --a-file "one two"; echo "$a|$b"')
+    assert _common(snippet, env) == 'one two|2'

@@ -19,7 +19,6 @@ only here, never by the core.
 
 from __future__ import annotations
 
-import fcntl
 import os
 from pathlib import Path
 import subprocess
@@ -28,31 +27,12 @@ import tempfile
 import time
 from typing import Any
 
+from legible_nav.nodes.ros_domains import reserve_domain
 import numpy as np
 
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-# The tests' pool of domain ids and their lock directory (test/conftest.py), so this never
-# shares a domain with a test running at the same time.
-DOMAIN_POOL = tuple(range(20, 102)) + tuple(range(215, 233))
-LOCK_DIR = Path(tempfile.gettempdir()) / 'legible_nav_ros_domains'
+REPO_ROOT = Path(__file__).resolve().parents[2]
 EPISODE_TIMEOUT_S = 60.0
-
-
-def reserve_domain() -> tuple[int, int]:
-    """Lock a free domain id of the pool; return (domain id, lock file descriptor)."""
-    LOCK_DIR.mkdir(exist_ok=True)
-    start = (os.getpid() * 7919) % len(DOMAIN_POOL)
-    for k in range(len(DOMAIN_POOL)):
-        domain = DOMAIN_POOL[(start + k) % len(DOMAIN_POOL)]
-        fd = os.open(LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        return domain, fd
-    raise RuntimeError(f'all {len(DOMAIN_POOL)} ROS domain ids are in use ({LOCK_DIR})')
 
 
 def _stats(values: list[float]) -> dict[str, float]:
