@@ -330,6 +330,57 @@ def split_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[st
             'QPs per step': float(med[5]), 'OSQP iterations per step': float(med[6])}
 
 
+def qp_accuracy(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[str, float]:
+    """
+    How close every QP answer of the replayed steps is to the same QP solved exactly.
+
+    ``TrajectoryQP.solve`` is wrapped: after each successful solve the same data (P, q, A,
+    l, u) go to a fresh OSQP at eps 1e-10 with polishing, and the largest position
+    difference of the two answers over the horizon is kept (mm).
+    """
+    import osqp
+    import scipy.sparse as sp
+    from legible_nav import qp as qp_module
+    errors: list[float] = []
+    unsolved = [0]
+    original = qp_module.TrajectoryQP.solve
+
+    def checked(self, *args, **kwargs):
+        sol = original(self, *args, **kwargs)
+        if sol.status not in qp_module.OK_STATUSES or self._solver is None:
+            return sol
+        lam = self._last_lam
+        px = self.px_base + lam * self.px_hess if lam > 0 else self.px_base
+        exact = osqp.OSQP()
+        exact.setup(sp.csc_matrix((px, self.p_indices, self.p_indptr), shape=(self.n, self.n)),
+                    self.q.copy(), sp.csc_matrix((self.ax, self.a_indices, self.a_indptr),
+                                                 shape=(self.m, self.n)),
+                    self.lo.copy(), self.hi.copy(), verbose=False, eps_abs=1e-10,
+                    eps_rel=1e-10, max_iter=200000, polishing=True)
+        res = exact.solve(raise_error=False)
+        if res.info.status != 'solved':
+            unsolved[0] += 1
+            return sol
+        n_pos = 4 * self.N
+        ours = self._solver.solution.x[:n_pos].reshape(self.N, 4)[:, :2]
+        ref = res.x[:n_pos].reshape(self.N, 4)[:, :2]
+        errors.append(1e3 * float(np.abs(ours - ref).max()))
+        return sol
+
+    qp_module.TrajectoryQP.solve = checked
+    try:
+        planner = make_ours()
+        for ep in episodes:
+            replay(planner, ep)
+    finally:
+        qp_module.TrajectoryQP.solve = original
+    e = np.asarray(errors)
+    return {'qps': int(e.size), 'exact_unsolved': unsolved[0],
+            'max_mm': float(e.max()) if e.size else math.nan,
+            'p99_mm': float(np.percentile(e, 99)) if e.size else math.nan,
+            'median_mm': float(np.median(e)) if e.size else math.nan}
+
+
 def profile_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[str, float]:
     """Where one step's time goes (ms per step), from cProfile over every replayed step."""
     import cProfile
@@ -438,6 +489,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='write the planning-time distribution of both planners here')
     parser.add_argument('--profile', action='store_true',
                         help='add where one step of this package spends its time (cProfile)')
+    parser.add_argument('--accuracy', action='store_true',
+                        help='add how close every QP answer is to the same QP solved to 1e-10')
     parser.add_argument('--node', type=int, default=0, metavar='STEPS',
                         help='also time the ROS planner node end to end (timer to cmd_vel) '
                         'for this many planning steps against the simulator node (needs '
@@ -462,6 +515,8 @@ def run(args: argparse.Namespace) -> int:
     if args.profile:
         result['split_ms_per_step'] = split_ours(episodes, Planner)
         result['profile_ms_per_step'] = profile_ours(episodes, Planner)
+    if args.accuracy:
+        result['qp_accuracy'] = qp_accuracy(episodes, Planner)
     if args.plot:
         result['plot'] = plot_distribution(
             ours_ms, ref_ms, args.plot, ours_cpu, ref_cpu,
@@ -551,6 +606,12 @@ def report(r: dict[str, Any]) -> str:
         lines += ['', '| where a step goes (cProfile) | ms per step |', '|---|---|']
         for k, v in r['profile_ms_per_step'].items():
             lines.append(f'| {k} | {v:.3f} |')
+    if 'qp_accuracy' in r:
+        a = r['qp_accuracy']
+        lines += ['', f"every QP answer against the same QP solved to 1e-10 ({a['qps']} QPs, "
+                  f"{a['exact_unsolved']} not solved exactly): position difference max "
+                  f"{a['max_mm']:.3f} mm, p99 {a['p99_mm']:.3f} mm, "
+                  f"median {a['median_mm']:.4f} mm"]
     if 'node' in r:
         n = r['node']
         t = n['timer_to_cmd_vel']

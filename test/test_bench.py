@@ -66,3 +66,14 @@ def test_scaling_has_one_row_per_case(quick_bench):
     assert len(rows) == len(cases)
     for row in rows:
         assert positive(row['median_ms']) and row['p95_ms'] >= row['median_ms']
+
+
+def test_every_qp_answer_is_within_2mm_of_the_exact_qp_answer():
+    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+    out = subprocess.run([sys.executable, '-m', 'legible_nav', 'bench', '--quick', '--json',
+                          '--no-reference', '--no-scaling', '--accuracy'],
+                         cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    accuracy = json.loads(out.stdout)['qp_accuracy']
+    assert accuracy['qps'] >= 200 and accuracy['exact_unsolved'] == 0
+    assert accuracy['median_mm'] <= accuracy['p99_mm'] <= accuracy['max_mm'] <= 2.0
