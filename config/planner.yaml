@@ -52,8 +52,8 @@ planner:
     #   v_min: 0.0                      # m/s, [-5, 5]
     #   v_max: 1.5                      # m/s, (v_min, 10]
     # solver:                       # OSQP
-    #   eps_abs: 3.0e-05                # (0, 1]
-    #   eps_rel: 3.0e-05                # [0, 1]
+    #   eps_abs: 5.0e-06                # (0, 1]
+    #   eps_rel: 5.0e-06                # [0, 1]
     #   max_iter: 4000                  # [10, 1e6]
     #   check_termination: 5            # [1, 1000]
     #   polishing: false
