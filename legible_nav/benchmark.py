@@ -24,6 +24,7 @@ Heavy imports (CVXPY, matplotlib) happen only inside functions.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 from dataclasses import dataclass, field
 import json
@@ -32,7 +33,7 @@ import os
 from pathlib import Path
 import platform
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from legible_nav.interfaces import Observation, PlanResult
 from legible_nav.params import method_preset, PlannerParams, with_overrides
@@ -279,6 +280,25 @@ def scaling(quick: bool, seed: int) -> list[dict[str, Any]]:
     return rows
 
 
+@contextlib.contextmanager
+def _observed_solves(after: Callable[[Any, Any, float], None]) -> Iterator[None]:
+    """Call ``after(qp, solution, seconds)`` after every ``TrajectoryQP.solve`` in the block."""
+    from legible_nav import qp as qp_module
+    original = qp_module.TrajectoryQP.solve
+
+    def observed(self, *args, **kwargs):
+        tic = time.perf_counter()
+        sol = original(self, *args, **kwargs)
+        after(self, sol, time.perf_counter() - tic)
+        return sol
+
+    qp_module.TrajectoryQP.solve = observed
+    try:
+        yield
+    finally:
+        qp_module.TrajectoryQP.solve = original
+
+
 def split_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[str, float]:
     """
     Split this package's step time (ms per step, median over steps) without a profiler.
@@ -288,25 +308,19 @@ def split_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[st
     and the time spent in ``solve`` around them (numpy assembly of the QP data and the exact
     plan clean-up); the rest of ``plan()`` is the SCP/IBR/planner logic.
     """
-    from legible_nav import qp as qp_module
     acc = {'solve': 0.0, 'osqp_solve': 0.0, 'osqp_update': 0.0, 'qps': 0, 'iterations': 0}
-    original = qp_module.TrajectoryQP.solve
 
-    def timed(self, *args, **kwargs):
-        tic = time.perf_counter()
-        sol = original(self, *args, **kwargs)
-        acc['solve'] += time.perf_counter() - tic
-        if self._solver is not None:
-            info = self._solver.info
+    def timed(qp, sol, seconds: float) -> None:
+        acc['solve'] += seconds
+        if qp._solver is not None:
+            info = qp._solver.info
             acc['osqp_solve'] += info.solve_time
             acc['osqp_update'] += info.update_time
         acc['qps'] += 1
         acc['iterations'] += sol.iterations
-        return sol
 
     rows = []
-    qp_module.TrajectoryQP.solve = timed
-    try:
+    with _observed_solves(timed):
         planner = make_ours()
         for ep in episodes:
             planner.reset()
@@ -319,8 +333,6 @@ def split_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[st
                 rows.append([1e3 * total, 1e3 * acc['osqp_solve'], 1e3 * acc['osqp_update'],
                              1e3 * (acc['solve'] - acc['osqp_solve'] - acc['osqp_update']),
                              1e3 * (total - acc['solve']), acc['qps'], acc['iterations']])
-    finally:
-        qp_module.TrajectoryQP.solve = original
     med = np.median(np.array(rows), axis=0)
     return {'step total': float(med[0]),
             'OSQP solve (ADMM iterations)': float(med[1]),
@@ -334,46 +346,40 @@ def qp_accuracy(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[s
     """
     How close every QP answer of the replayed steps is to the same QP solved exactly.
 
-    ``TrajectoryQP.solve`` is wrapped: after each successful solve the same data (P, q, A,
-    l, u) go to a fresh OSQP at eps 1e-10 with polishing, and the largest position
-    difference of the two answers over the horizon is kept (mm).
+    After each successful solve the same data (P, q, A, l, u) go to a fresh OSQP at eps
+    1e-10 with polishing, and the largest position difference of the two answers over the
+    horizon is kept (mm).
     """
     import osqp
     import scipy.sparse as sp
-    from legible_nav import qp as qp_module
+    from legible_nav.qp import OK_STATUSES
     errors: list[float] = []
     unsolved = [0]
-    original = qp_module.TrajectoryQP.solve
 
-    def checked(self, *args, **kwargs):
-        sol = original(self, *args, **kwargs)
-        if sol.status not in qp_module.OK_STATUSES or self._solver is None:
-            return sol
-        lam = self._last_lam
-        px = self.px_base + lam * self.px_hess if lam > 0 else self.px_base
+    def checked(qp, sol, _seconds: float) -> None:
+        if sol.status not in OK_STATUSES or qp._solver is None:
+            return
+        lam = qp._last_lam
+        px = qp.px_base + lam * qp.px_hess if lam > 0 else qp.px_base
         exact = osqp.OSQP()
-        exact.setup(sp.csc_matrix((px, self.p_indices, self.p_indptr), shape=(self.n, self.n)),
-                    self.q.copy(), sp.csc_matrix((self.ax, self.a_indices, self.a_indptr),
-                                                 shape=(self.m, self.n)),
-                    self.lo.copy(), self.hi.copy(), verbose=False, eps_abs=1e-10,
+        exact.setup(sp.csc_matrix((px, qp.p_indices, qp.p_indptr), shape=(qp.n, qp.n)),
+                    qp.q.copy(), sp.csc_matrix((qp.ax, qp.a_indices, qp.a_indptr),
+                                               shape=(qp.m, qp.n)),
+                    qp.lo.copy(), qp.hi.copy(), verbose=False, eps_abs=1e-10,
                     eps_rel=1e-10, max_iter=200000, polishing=True)
         res = exact.solve(raise_error=False)
         if res.info.status != 'solved':
             unsolved[0] += 1
-            return sol
-        n_pos = 4 * self.N
-        ours = self._solver.solution.x[:n_pos].reshape(self.N, 4)[:, :2]
-        ref = res.x[:n_pos].reshape(self.N, 4)[:, :2]
+            return
+        n_pos = 4 * qp.N
+        ours = qp._solver.solution.x[:n_pos].reshape(qp.N, 4)[:, :2]
+        ref = res.x[:n_pos].reshape(qp.N, 4)[:, :2]
         errors.append(1e3 * float(np.abs(ours - ref).max()))
-        return sol
 
-    qp_module.TrajectoryQP.solve = checked
-    try:
+    with _observed_solves(checked):
         planner = make_ours()
         for ep in episodes:
             replay(planner, ep)
-    finally:
-        qp_module.TrajectoryQP.solve = original
     e = np.asarray(errors)
     return {'qps': int(e.size), 'exact_unsolved': unsolved[0],
             'max_mm': float(e.max()) if e.size else math.nan,

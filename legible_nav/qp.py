@@ -234,7 +234,6 @@ class TrajectoryQP:
         mark = c.markup ** np.arange(1, n_steps + 1)
         ctl_w = np.stack([mark * c.control_weights[0] + beta,
                           mark * c.control_weights[1] + beta], -1)
-        self.ctl_w = ctl_w
         curv = 2.0 * ctl_w / (dt * dt)            # OSQP's P is twice the quadratic form
         diag = np.zeros(self.n)
         states_diag = np.full((n_steps, 4), 2.0 * beta)
@@ -448,7 +447,7 @@ class TrajectoryQP:
         # terms at the linearisation point
         lin4 = np.concatenate((lin_states[:-1, 2:], lin_controls), axis=1).T
         rhs = parts[0] - (deriv * lin4).sum(axis=0)
-        self._lin = (lin_states, lin_controls, deriv, rhs)
+        self._lin = (deriv, rhs)         # for _exact_plan
         dyn_rows = rhs.view(float)
         lo[:2 * n_steps] = dyn_rows
         hi[:2 * n_steps] = dyn_rows
@@ -641,7 +640,7 @@ class TrajectoryQP:
         times their cumulative sums; the position increments are the linearised
         displacements.
         """
-        lin_states, lin_controls, deriv, rhs = self._lin
+        deriv, rhs = self._lin
         dt, n_steps = self.dt, self.N
         states = np.empty((n_steps + 1, 4))
         states[0] = x0
