@@ -13,7 +13,9 @@
 # - ln_start NAME LOG CMD...: start a child in the background and remember it;
 #   ln_stop_all: stop every child (SIGINT, then SIGTERM, then SIGKILL), last started first
 #   except that the recorder goes last, so it records everything the others sent;
-#   ln_install_traps: run ln_stop_all on any exit, Ctrl-C or SIGTERM.
+#   ln_install_traps: run ln_stop_all on any exit, Ctrl-C or SIGTERM;
+# - ln_start_recorder_and_planner TOPICS METHOD [ARGS...]: the recorder and the lockstep
+#   planner of a simulated run; ln_check_running NAME...: exit 1 when one of them died.
 
 ln_repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 ln_config="$ln_repo/config"
@@ -114,6 +116,34 @@ ln_start() {
   ln_names+=("$name")
   ln_pids+=("$!")
   ln_log "started $name (pid $!): $* (log: $log)"
+}
+
+# ln_start_recorder_and_planner TOPICS METHOD [PLANNER ARGS...]: the recorder (to $bag,
+# the topics TOPICS) and the lockstep planner (METHOD, no deadline) of a simulated run, logs
+# under $out/logs.
+ln_start_recorder_and_planner() {
+  local topics="$1" method="$2" recorder planner
+  shift 2
+  mapfile -t recorder < <(ln_node_command recorder)
+  mapfile -t planner < <(ln_node_command planner)
+  ln_start recorder "$out/logs/recorder.log" "${recorder[@]}" --ros-args \
+    -p output:="$bag" -p "topics:=$topics"
+  ln_start planner "$out/logs/planner.log" "${planner[@]}" --ros-args \
+    --params-file "$ln_config/planner.yaml" -p method:="$method" -p lockstep:=true \
+    -p cmd_vel_stamped:=true -p max_planning_ms:=0.0 "$@"
+}
+
+# ln_check_running NAME...: when a node started by ln_start has exited, say so with the
+# end of its log and exit 1.
+ln_check_running() {
+  local name
+  for name in "$@"; do
+    if ! kill -0 "$(ln_pid_of "$name")" 2>/dev/null; then
+      ln_log "$name exited early; see $out/logs/$name.log"
+      tail -n 20 "$out/logs/$name.log" >&2
+      exit 1
+    fi
+  done
 }
 
 ln_pid_of() {

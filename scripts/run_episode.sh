@@ -66,15 +66,9 @@ recorded="$recorded]"
 
 ln_ros_defaults
 ln_install_traps
-mapfile -t recorder < <(ln_node_command recorder)
-mapfile -t planner < <(ln_node_command planner)
 mapfile -t simulator < <(ln_node_command simulator)
 
-ln_start recorder "$out/logs/recorder.log" "${recorder[@]}" --ros-args \
-  -p output:="$bag" -p "topics:=$topics"
-ln_start planner "$out/logs/planner.log" "${planner[@]}" --ros-args \
-  --params-file "$ln_config/planner.yaml" -p method:="$method" -p lockstep:=true \
-  -p cmd_vel_stamped:=true -p max_planning_ms:=0.0 "${planner_agents[@]}"
+ln_start_recorder_and_planner "$topics" "$method" "${planner_agents[@]}"
 ln_start simulator "$out/logs/simulator.log" "${simulator[@]}" --ros-args \
   --params-file "$ln_config/simulator.yaml" -p mode:=lockstep -p scenario:="$scenario" \
   -p human_mode:="$human" -p seed:="$seed" -p cmd_vel_stamped:=true \
@@ -85,13 +79,7 @@ ln_start simulator "$out/logs/simulator.log" "${simulator[@]}" --ros-args \
 deadline=$(( SECONDS + ${LN_EPISODE_TIMEOUT:-600} ))
 sim_pid="$(ln_pid_of simulator)"
 while kill -0 "$sim_pid" 2>/dev/null; do
-  for name in planner recorder; do
-    if ! kill -0 "$(ln_pid_of "$name")" 2>/dev/null; then
-      ln_log "$name exited early; see $out/logs/$name.log"
-      tail -n 20 "$out/logs/$name.log" >&2
-      exit 1
-    fi
-  done
+  ln_check_running planner recorder
   if [ "$SECONDS" -ge "$deadline" ]; then
     ln_log "the episode did not end within ${LN_EPISODE_TIMEOUT:-600} s"
     exit 1

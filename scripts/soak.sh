@@ -39,15 +39,9 @@ ln_ros_defaults
 ln_install_traps
 # The sampler ends when the pid file goes (on any exit, after the nodes are stopped).
 trap 'ln_on_exit; rm -f "$pidfile"' EXIT
-mapfile -t recorder < <(ln_node_command recorder)
-mapfile -t planner < <(ln_node_command planner)
 mapfile -t simulator < <(ln_node_command simulator)
 
-ln_start recorder "$out/logs/recorder.log" "${recorder[@]}" --ros-args \
-  -p output:="$bag" -p "topics:=$topics"
-ln_start planner "$out/logs/planner.log" "${planner[@]}" --ros-args \
-  --params-file "$ln_config/planner.yaml" -p method:="$method" -p lockstep:=true \
-  -p cmd_vel_stamped:=true -p max_planning_ms:=0.0
+ln_start_recorder_and_planner "$topics" "$method"
 { echo "recorder $(ln_pid_of recorder)"; echo "planner $(ln_pid_of planner)"; } >"$pidfile"
 "$ln_py" -m legible_nav.soak sample "$pidfile" "$out/rss.csv" \
   --interval "${LN_SOAK_SAMPLE_S:-3}" &
@@ -56,13 +50,7 @@ sampler=$!
 end=$(( SECONDS + run_s ))
 k=0
 while [ "$SECONDS" -lt "$end" ] || [ "$k" = 0 ]; do
-  for name in planner recorder; do
-    if ! kill -0 "$(ln_pid_of "$name")" 2>/dev/null; then
-      ln_log "$name exited early; see $out/logs/$name.log"
-      tail -n 20 "$out/logs/$name.log" >&2
-      exit 1
-    fi
-  done
+  ln_check_running planner recorder
   name="simulator_$k"
   ln_start "$name" "$out/logs/$name.log" "${simulator[@]}" --ros-args \
     --params-file "$ln_config/simulator.yaml" -p mode:=lockstep \

@@ -342,8 +342,10 @@ def test_node_scripts_default_to_localhost_discovery_in_a_domain_of_their_own():
     for name in ('run_episode.sh', 'hitl.sh', 'soak.sh'):
         text = (scripts / name).read_text()
         assert 'source "$(dirname "${BASH_SOURCE[0]}")/common.sh"' in text, name
-        # The defaults are exported before the first node starts.
-        assert 0 < text.index('\nln_ros_defaults\n') < text.index('\nln_start '), name
+        # The defaults are exported before the first node starts (by either starter).
+        starts = [text.find(call) for call in ('\nln_start ', '\nln_start_recorder_and_planner ')]
+        first_start = min(i for i in starts if i >= 0)
+        assert 0 < text.index('\nln_ros_defaults\n') < first_start, name
 
 
 def test_soak_script_runs_the_closed_loop_and_reports_times_overruns_and_rss(
