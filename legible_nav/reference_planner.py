@@ -23,7 +23,7 @@ from legible_nav.ibr import IBRSolver
 from legible_nav.interfaces import Observation, QPStat
 from legible_nav.params import AgentCost, Limits, PlannerParams, SolverSettings
 from legible_nav.planner import Planner
-from legible_nav.trajopt import SolveLog, Trajectory
+from legible_nav.trajopt import SCPAgent, SolveLog, Trajectory
 import numpy as np
 
 
@@ -209,24 +209,16 @@ class _ReferenceProblem:
         return status, out, np.array(self.U.value), slack, solve_ms, iters
 
 
-class ReferenceAgentOptimizer:
+class ReferenceAgentOptimizer(SCPAgent):
     """Drop-in for ``trajopt.AgentOptimizer``: the same problems, in CVXPY, solved by ECOS."""
 
     def __init__(self, name: str, cost: AgentCost, limits: Limits, horizon: int, dt: float,
                  settings: SolverSettings, wall_slack_weight: float,
                  solver: str = DEFAULT_SOLVER) -> None:
-        self.name = name
-        self.cost = cost
-        self.limits = limits
-        self.horizon = horizon
-        self.dt = dt
-        self.settings = settings
-        self.wall_slack_weight = wall_slack_weight
+        # (its budget_multiplier is interface parity: the QCQP needs no estimate; ECOS has
+        # no warm start and compiled problems are kept, so reset forgets nothing else)
+        super().__init__(name, cost, limits, horizon, dt, settings, wall_slack_weight)
         self.solver = solver
-        self.budget_multiplier = 0.0      # interface parity; the QCQP needs no estimate
-
-    def reset(self) -> None:
-        """Nothing to forget: ECOS has no warm start (compiled problems are kept)."""
 
     def problem(self, kind: str, n_others: int, n_walls: int, budget: bool,
                 soft_budget: bool = False) -> _ReferenceProblem:
@@ -246,44 +238,29 @@ class ReferenceAgentOptimizer:
             ok = 'solved' if status in _OK else status
             log.stats.append(QPStat(self.name, kind, ok, iters, solve_ms))
 
-    def solve_ideal(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
-                    init: Trajectory, log: SolveLog | None = None,
-                    iterations: int | None = None) -> Trajectory:
-        """Paper Problem 3 by ``ideal_iterations`` SCP iterations from ``init``."""
+    def _ideal_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                         lin: Trajectory, log: SolveLog | None) -> Trajectory | None:
         prob = self.problem('ideal', 0, len(walls), False)
-        current = init
-        for _ in range(iterations or self.cost.ideal_iterations):
-            status, states, controls, _, ms, its = prob.solve(
-                self.solver, x0, goal, current, np.zeros((0, self.horizon + 1, 2)), walls, None)
-            self._log(log, 'ideal', status, its, ms)
-            if status not in _OK:
-                return Trajectory(current.states, current.controls, ok=False)
-            current = Trajectory(states, controls)
-        return current
+        status, states, controls, _, ms, its = prob.solve(
+            self.solver, x0, goal, lin, np.zeros((0, self.horizon + 1, 2)), walls, None)
+        self._log(log, 'ideal', status, its, ms)
+        return Trajectory(states, controls) if status in _OK else None
 
-    def solve_follower(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
-                       others: np.ndarray, init: Trajectory, budget: float | None,
-                       log: SolveLog | None = None, iterations: int | None = None
-                       ) -> Trajectory:
+    def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                            others: np.ndarray, lin: Trajectory, budget: float | None,
+                            log: SolveLog | None) -> Trajectory | None:
         """Paper Problem 2 (the budget exact) against the others' fixed plans."""
-        if self.cost.slack_weight == 0.0:
-            others = others[:0]    # as the package: an agent with free slack never avoids
-        current = init
-        for _ in range(iterations or self.cost.follower_iterations):
-            prob = self.problem('follower', len(others), len(walls), budget is not None)
+        prob = self.problem('follower', len(others), len(walls), budget is not None)
+        status, states, controls, slack, ms, its = prob.solve(
+            self.solver, x0, goal, lin, others, walls, budget)
+        self._log(log, 'follower', status, its, ms)
+        if status not in _OK and budget is not None:
+            # as the package: a budget the linearised problem cannot meet turns soft
+            prob = self.problem('follower', len(others), len(walls), True, True)
             status, states, controls, slack, ms, its = prob.solve(
-                self.solver, x0, goal, current, others, walls, budget)
+                self.solver, x0, goal, lin, others, walls, budget)
             self._log(log, 'follower', status, its, ms)
-            if status not in _OK and budget is not None:
-                # as the package: a budget the linearised problem cannot meet turns soft
-                prob = self.problem('follower', len(others), len(walls), True, True)
-                status, states, controls, slack, ms, its = prob.solve(
-                    self.solver, x0, goal, current, others, walls, budget)
-                self._log(log, 'follower', status, its, ms)
-            if status not in _OK:
-                return Trajectory(current.states, current.controls, ok=False)
-            current = Trajectory(states, controls, max_slack=slack)
-        return current
+        return Trajectory(states, controls, max_slack=slack) if status in _OK else None
 
 
 class ReferenceIBRSolver(IBRSolver):

@@ -127,8 +127,14 @@ def _turning_guess(x0: np.ndarray, turn: float, speed: float, horizon: int, dt: 
     return Trajectory(states, controls)
 
 
-class AgentOptimizer:
-    """SCP solver for one agent; keeps one warm-started QP per problem shape."""
+class SCPAgent:
+    """
+    The SCP schedule of one agent's ideal and follower problems, whatever solves each QP.
+
+    Subclasses give one SCP iteration (``_ideal_iteration``, ``_follower_iteration``): the new
+    iterate, or None when its solve failed. This package's OSQP optimiser and the CVXPY +
+    ECOS reference planner (``reference_planner``) run this one schedule.
+    """
 
     def __init__(self, name: str, cost: AgentCost, limits: Limits, horizon: int, dt: float,
                  settings: SolverSettings, wall_slack_weight: float) -> None:
@@ -139,13 +145,62 @@ class AgentOptimizer:
         self.dt = dt
         self.settings = settings
         self.wall_slack_weight = wall_slack_weight
-        self._qps: dict[tuple[str, int, int, bool], TrajectoryQP] = {}
         self.budget_multiplier = 0.0
 
     def reset(self) -> None:
-        """Drop warm starts (new episode)."""
-        self._qps.clear()
+        """Forget what carries over between MPC steps (new episode)."""
         self.budget_multiplier = 0.0
+
+    def solve_ideal(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                    init: Trajectory, log: SolveLog | None = None,
+                    iterations: int | None = None) -> Trajectory:
+        """Paper Problem 3 by ``ideal_iterations`` SCP iterations from ``init``."""
+        current = init
+        for _ in range(iterations or self.cost.ideal_iterations):
+            nxt = self._ideal_iteration(x0, goal, walls, current, log)
+            if nxt is None:
+                return Trajectory(current.states, current.controls, ok=False)
+            current = nxt
+        return current
+
+    def solve_follower(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                       others: np.ndarray, init: Trajectory, budget: float | None,
+                       log: SolveLog | None = None, iterations: int | None = None
+                       ) -> Trajectory:
+        """Paper Problem 2 against the others' fixed plans ``others`` (M, N+1, 2)."""
+        if self.cost.slack_weight == 0.0:
+            others = others[:0]    # free slack: the agent never avoids (unaware human)
+        current = init
+        for _ in range(iterations or self.cost.follower_iterations):
+            nxt = self._follower_iteration(x0, goal, walls, others, current, budget, log)
+            if nxt is None:
+                return Trajectory(current.states, current.controls, ok=False)
+            current = nxt
+        return current
+
+    def _ideal_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                         lin: Trajectory, log: SolveLog | None) -> Trajectory | None:
+        raise NotImplementedError
+
+    def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                            others: np.ndarray, lin: Trajectory, budget: float | None,
+                            log: SolveLog | None) -> Trajectory | None:
+        raise NotImplementedError
+
+
+class AgentOptimizer(SCPAgent):
+    """SCP solver for one agent on OSQP; keeps one warm-started QP per problem shape."""
+
+    def __init__(self, name: str, cost: AgentCost, limits: Limits, horizon: int, dt: float,
+                 settings: SolverSettings, wall_slack_weight: float) -> None:
+        super().__init__(name, cost, limits, horizon, dt, settings, wall_slack_weight)
+        self._qps: dict[tuple[str, int, int, bool], TrajectoryQP] = {}
+        self._no_others = np.zeros((0, horizon + 1, 2))
+
+    def reset(self) -> None:
+        """Drop warm starts (new episode)."""
+        super().reset()
+        self._qps.clear()
 
     def _qp(self, kind: str, n_others: int, n_walls: int, budget: bool) -> TrajectoryQP:
         # a plain tuple key: hashing a frozen dataclass costs more than a small QP's set-up
@@ -162,37 +217,23 @@ class AgentOptimizer:
         if log is not None:
             log.stats.append(QPStat(self.name, kind, sol.status, sol.iterations, sol.solve_ms))
 
-    def solve_ideal(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
-                    init: Trajectory, log: SolveLog | None = None,
-                    iterations: int | None = None) -> Trajectory:
-        """Paper Problem 3 by ``ideal_iterations`` SCP iterations from ``init``."""
+    def _ideal_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                         lin: Trajectory, log: SolveLog | None) -> Trajectory | None:
         qp = self._qp('ideal', 0, len(walls), False)
-        current = init
-        empty = np.zeros((0, self.horizon + 1, 2))
-        for _ in range(iterations or self.cost.ideal_iterations):
-            sol = qp.solve(x0, goal, current.states, current.controls, empty, walls)
-            self._log(log, 'ideal', sol)
-            if sol.status not in OK_STATUSES:
-                return Trajectory(current.states, current.controls, ok=False)
-            current = Trajectory(sol.states, sol.controls,
-                                 max_slack=_largest(sol.wall_slack))
-        return current
+        sol = qp.solve(x0, goal, lin.states, lin.controls, self._no_others, walls)
+        self._log(log, 'ideal', sol)
+        if sol.status not in OK_STATUSES:
+            return None
+        return Trajectory(sol.states, sol.controls, max_slack=_largest(sol.wall_slack))
 
-    def solve_follower(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
-                       others: np.ndarray, init: Trajectory, budget: float | None,
-                       log: SolveLog | None = None, iterations: int | None = None
-                       ) -> Trajectory:
-        """Paper Problem 2 against the others' fixed plans ``others`` (M, N+1, 2)."""
-        if self.cost.slack_weight == 0.0:
-            others = others[:0]    # free slack: the agent never avoids (unaware human)
-        current = init
-        for _ in range(iterations or self.cost.follower_iterations):
-            sol = self._solve_screened(x0, goal, walls, others, current, budget, log)
-            if sol.status not in OK_STATUSES:
-                return Trajectory(current.states, current.controls, ok=False)
-            slack = max(_largest(sol.collision_slack), _largest(sol.wall_slack))
-            current = Trajectory(sol.states, sol.controls, max_slack=slack)
-        return current
+    def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
+                            others: np.ndarray, lin: Trajectory, budget: float | None,
+                            log: SolveLog | None) -> Trajectory | None:
+        sol = self._solve_screened(x0, goal, walls, others, lin, budget, log)
+        if sol.status not in OK_STATUSES:
+            return None
+        slack = max(_largest(sol.collision_slack), _largest(sol.wall_slack))
+        return Trajectory(sol.states, sol.controls, max_slack=slack)
 
     def _solve_screened(self, x0, goal, walls, others, lin: Trajectory,
                         budget: float | None, log: SolveLog | None) -> QPSolution:
