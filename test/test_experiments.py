@@ -83,7 +83,8 @@ def test_batch_writes_config_summary_trajectories_and_every_figure(batch_dir):
     assert '## Human model: ibr' in summary
     # 1 s episodes are not the paper's 5 s: its values are left out, and it says so.
     assert 'Episodes of 1.0 s instead of 5 s' in summary
-    assert '4.75' not in summary
+    # (the paper's robot PI interquartile range; '4.75' alone also matched planning times)
+    assert '4.75–5.40' not in summary
     assert '## Markup study' in summary
     for name in expected_figures(['ours', 'oc'], ['ibr'], markup=True):
         assert (batch_dir / 'figures' / name).stat().st_size > 5000, name
