@@ -282,28 +282,33 @@ def scaling(quick: bool, seed: int) -> list[dict[str, Any]]:
 
 @contextlib.contextmanager
 def _observed_solves(after: Callable[[Any, Any, float], None]) -> Iterator[None]:
-    """Call ``after(qp, solution, seconds)`` after every ``TrajectoryQP.solve`` in the block."""
+    """
+    Call ``after(qp, solution, seconds)`` after every QP solve in the block.
+
+    Every solve, of one agent or of agents side by side, runs ``TrajectoryQP._solve``; the
+    solution passed on is the first block's (status and OSQP's counts are the QP's).
+    """
     from legible_nav import qp as qp_module
-    original = qp_module.TrajectoryQP.solve
+    original = qp_module.TrajectoryQP._solve
 
     def observed(self, *args, **kwargs):
         tic = time.perf_counter()
-        sol = original(self, *args, **kwargs)
-        after(self, sol, time.perf_counter() - tic)
-        return sol
+        result = original(self, *args, **kwargs)
+        after(self, result[2][0], time.perf_counter() - tic)
+        return result
 
-    qp_module.TrajectoryQP.solve = observed
+    qp_module.TrajectoryQP._solve = observed
     try:
         yield
     finally:
-        qp_module.TrajectoryQP.solve = original
+        qp_module.TrajectoryQP._solve = original
 
 
 def split_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[str, float]:
     """
     Split this package's step time (ms per step, median over steps) without a profiler.
 
-    ``TrajectoryQP.solve`` is wrapped to read OSQP's own clocks after each solve (its ADMM
+    ``TrajectoryQP._solve`` is wrapped to read OSQP's own clocks after each solve (its ADMM
     iterations, ``solve_time``; its KKT refactorisation on a matrix update, ``update_time``)
     and the time spent in ``solve`` around them (numpy assembly of the QP data and the exact
     plan clean-up); the rest of ``plan()`` is the SCP/IBR/planner logic.
@@ -337,7 +342,7 @@ def split_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[st
     return {'step total': float(med[0]),
             'OSQP solve (ADMM iterations)': float(med[1]),
             'OSQP update (KKT refactorisation after new matrix values)': float(med[2]),
-            'Python/numpy in qp.TrajectoryQP.solve (QP data, exact plan)': float(med[3]),
+            'Python/numpy in qp.TrajectoryQP._solve (QP data, exact plan)': float(med[3]),
             'Python/numpy outside the QPs (SCP, SQP, IBR, planner)': float(med[4]),
             'QPs per step': float(med[5]), 'OSQP iterations per step': float(med[6])}
 
@@ -371,10 +376,10 @@ def qp_accuracy(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[s
         if res.info.status != 'solved':
             unsolved[0] += 1
             return
-        n_pos = 4 * qp.N
-        ours = qp._solver.solution.x[:n_pos].reshape(qp.N, 4)[:, :2]
-        ref = res.x[:n_pos].reshape(qp.N, 4)[:, :2]
-        errors.append(1e3 * float(np.abs(ours - ref).max()))
+        n_pos = 4 * qp.N        # each block's states come first in its variables
+        ours = qp._solver.solution.x.reshape(qp.B, -1)[:, :n_pos].reshape(qp.B, qp.N, 4)
+        ref = res.x.reshape(qp.B, -1)[:, :n_pos].reshape(qp.B, qp.N, 4)
+        errors.append(1e3 * float(np.abs(ours[..., :2] - ref[..., :2]).max()))
 
     with _observed_solves(checked):
         planner = make_ours()

@@ -17,7 +17,8 @@ import time
 from legible_nav.params import PlannerParams
 from legible_nav.qp import convenience
 from legible_nav.safety import nearer_far_agents
-from legible_nav.trajopt import AgentOptimizer, SolveLog, straight_line_guess, Trajectory
+from legible_nav.trajopt import (AgentOptimizer, SideBySideIdeals, SolveLog,
+                                 straight_line_guess, Trajectory)
 import numpy as np
 
 
@@ -46,20 +47,31 @@ class IBRSolver:
         self.name = name
         self.ego_opt = self._optimizer(name, params.ego)
         self.other_opts: list[AgentOptimizer] = []
+        self.ideals = self._side_by_side_ideals()
         self._ego_follower_s = 0.0       # last robot follower solve (s): deadline reserve
         self._other_follower_s: dict[int, float] = {}    # last follower solve per human (s)
+        self._ideals_s = 0.0             # last side-by-side ideal solve (s)
 
     def _optimizer(self, name: str, cost) -> AgentOptimizer:
         p = self.params
         return AgentOptimizer(name, cost, p.limits, p.horizon, p.dt, p.solver,
                               p.wall_slack_weight)
 
+    def _side_by_side_ideals(self) -> SideBySideIdeals | None:
+        """Return the solver of all agents' ideal problems at once (None: one at a time)."""
+        p = self.params
+        return SideBySideIdeals([p.ego, p.other], p.limits, p.horizon, p.dt, p.solver,
+                                p.wall_slack_weight)
+
     def reset(self) -> None:
         """Forget warm starts."""
         self.ego_opt.reset()
         self.other_opts = []
+        if self.ideals is not None:
+            self.ideals.reset()
         self._ego_follower_s = 0.0
         self._other_follower_s = {}
+        self._ideals_s = 0.0
 
     def solve(self, x0: np.ndarray, goal: np.ndarray, other_states: np.ndarray,
               other_goals: np.ndarray, peripheral: np.ndarray, ego_walls: np.ndarray,
@@ -72,8 +84,10 @@ class IBRSolver:
         deadline: a ``time.perf_counter()`` value. The ego's ideal and its first follower
         solve always run; every other solve starts only when its expected duration (the
         last one of its kind) fits before the deadline, keeping time for the ego's first
-        follower solve. A human whose ideal is skipped keeps its straight-line guess (it
-        walks on toward its goal) and does not respond in this step.
+        follower solve. All agents' ideal problems are solved side by side (one QP per SCP
+        iteration, ``SideBySideIdeals``) when that fits, else the ego's alone first. A human
+        whose ideal is skipped keeps its straight-line guess (it walks on toward its goal)
+        and does not respond in this step.
         """
         p = self.params
         n_h = len(other_states)
@@ -84,23 +98,39 @@ class IBRSolver:
         n_steps, dt = p.horizon, p.dt
         omega_max = p.limits.omega_max
 
-        tic = time.perf_counter()
-        ego_ideal = self.ego_opt.solve_ideal(
-            x0, goal, ego_walls, straight_line_guess(x0, goal, n_steps, dt, omega_max), log)
-        ideal_s = time.perf_counter() - tic
-
         def fits(expected: float, reserve: float = 0.0) -> bool:
             return deadline is None or time.perf_counter() + expected + reserve <= deadline
 
-        ideals, guessed = [], set()
-        for i in range(n_h):
-            guess = straight_line_guess(other_states[i], other_goals[i], n_steps, dt, omega_max)
-            if fits(ideal_s, self._ego_follower_s):
-                ideals.append(self.other_opts[i].solve_ideal(
-                    other_states[i], other_goals[i], other_walls, guess, log))
-            else:
-                ideals.append(guess)
-                guessed.add(i)
+        ego_guess = straight_line_guess(x0, goal, n_steps, dt, omega_max)
+        guesses = [straight_line_guess(other_states[i], other_goals[i], n_steps, dt, omega_max)
+                   for i in range(n_h)]
+        together = None
+        if n_h and self.ideals is not None and self.ideals.iterations(1 + n_h) is not None \
+                and fits(self._ideals_s, self._ego_follower_s):
+            # All ideal problems side by side (one QP per SCP iteration); should one fail,
+            # each is solved alone below.
+            tic = time.perf_counter()
+            together = self.ideals.solve(
+                [self.name] + [opt.name for opt in self.other_opts[:n_h]],
+                np.concatenate([x0[None], other_states]),
+                np.concatenate([goal[None], other_goals]),
+                np.stack([ego_walls] + [other_walls] * n_h), [ego_guess] + guesses, log)
+            self._ideals_s = time.perf_counter() - tic
+        guessed: set[int] = set()
+        if together is not None:
+            ego_ideal, ideals = together[0], together[1:]
+        else:
+            tic = time.perf_counter()
+            ego_ideal = self.ego_opt.solve_ideal(x0, goal, ego_walls, ego_guess, log)
+            ideal_s = time.perf_counter() - tic
+            ideals = []
+            for i in range(n_h):
+                if fits(ideal_s, self._ego_follower_s):
+                    ideals.append(self.other_opts[i].solve_ideal(
+                        other_states[i], other_goals[i], other_walls, guesses[i], log))
+                else:
+                    ideals.append(guesses[i])
+                    guessed.add(i)
         budgets = [_budget(p.ego.budget, ego_ideal, goal, p.ego.inconvenience_weights)]
         budgets += [_budget(p.other.budget, ideals[i], other_goals[i],
                             p.other.inconvenience_weights) for i in range(n_h)]

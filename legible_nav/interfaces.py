@@ -68,7 +68,7 @@ class Observation:
 class QPStat:
     """One OSQP solve: which problem, its status, iterations and OSQP's own solve time."""
 
-    agent: str
+    agent: str         # the agent; agents solved side by side: their names, comma-separated
     kind: str          # 'ideal' or 'follower'
     status: str
     iterations: int

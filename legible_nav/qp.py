@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import signal
+from typing import Sequence
 
 from legible_nav import dynamics
 from legible_nav.params import AgentCost, Limits, SolverSettings
@@ -61,6 +62,9 @@ class QPShape:
     n_others: int
     n_walls: int
     budget: bool
+    # Agents whose independent problems (no other agents, no budget: the ideal problems) are
+    # solved side by side as one block-diagonal QP.
+    blocks: int = 1
 
 
 @dataclass
@@ -110,23 +114,38 @@ class _Entries:
 
 
 class TrajectoryQP:
-    """The QP of one agent for one shape; call ``solve`` with the current linearisation."""
+    """
+    The QP of one agent, or of independent agents side by side, for one shape.
 
-    def __init__(self, shape: QPShape, cost: AgentCost, limits: Limits, dt: float,
-                 settings: SolverSettings, wall_slack_weight: float) -> None:
+    ``solve`` takes one agent's linearisation. With ``shape.blocks`` = B > 1 the QP holds B
+    independent problems (each agent's own cost; no other agents, no budget) as one
+    block-diagonal QP, and ``solve_blocks`` takes one linearisation per block: one OSQP call
+    and one pass of numpy over all of them instead of B (docs/performance.md).
+    """
+
+    def __init__(self, shape: QPShape, cost: AgentCost | Sequence[AgentCost], limits: Limits,
+                 dt: float, settings: SolverSettings, wall_slack_weight: float) -> None:
+        costs = [cost] if isinstance(cost, AgentCost) else list(cost)
+        if len(costs) != shape.blocks or shape.blocks < 1:
+            raise ValueError(f'{shape.blocks} blocks need as many costs, got {len(costs)}')
+        if shape.blocks > 1 and (shape.n_others or shape.budget):
+            raise ValueError('blocks side by side are independent problems: no other agents, '
+                             'no budget')
         self.shape = shape
-        self.cost = cost
+        self.costs = costs
+        self.cost = costs[0]
         self.limits = limits
         self.dt = dt
         self.settings = settings
         self.wall_slack_weight = wall_slack_weight
         n_steps, m_oth, w_walls = shape.horizon, shape.n_others, shape.n_walls
-        self.N, self.M, self.W = n_steps, m_oth, w_walls
+        self.N, self.M, self.W, self.B = n_steps, m_oth, w_walls, shape.blocks
+        # Offsets within one block (block b's variables and rows follow block b - 1's).
         self.ox = 0
         self.oe = 4 * n_steps
         self.os = self.oe + m_oth * n_steps
         self.ob = self.os + w_walls * n_steps
-        self.n = self.ob + (1 if shape.budget else 0)
+        self.n1 = self.ob + (1 if shape.budget else 0)
         # rows: position dynamics (x, y of each step), control box (omega, a of each step),
         # speed bounds, collision, [eps >= 0], wall, wall slack >= 0, budget
         self.r_dyn, self.r_u, self.r_v = 0, 2 * n_steps, 4 * n_steps
@@ -134,18 +153,19 @@ class TrajectoryQP:
         self.r_e = self.r_col + m_oth * n_steps
         # eps >= 0 rows: redundant when eps has only its quadratic cost (the optimum of
         # min w eps^2 s.t. eps >= -g is max(0, -g) anyway), so left out; kept when w = 0.
-        self.keep_eps_rows = cost.slack_weight <= 0.0
+        self.keep_eps_rows = self.cost.slack_weight <= 0.0
         self.r_wall = self.r_e + (m_oth * n_steps if self.keep_eps_rows else 0)
         self.r_s = self.r_wall + w_walls * n_steps
         self.r_b = self.r_s + w_walls * n_steps
-        self.m = self.r_b + (2 if shape.budget else 0)
+        self.m1 = self.r_b + (2 if shape.budget else 0)
+        self.n, self.m = self.B * self.n1, self.B * self.m1
         self._build_pattern()
         self._build_constant_values()
         self._build_value_maps()
         self._solver: _CompiledSolver | None = None
         self._osqp: osqp.OSQP | None = None
         self._last_lam = 0.0
-        self._bounds_x0 = (math.nan, math.nan)
+        self._bounds_x0 = b''
         # warm start bookkeeping: the last linearisation point, answer and OSQP primal
         self._last_lin: np.ndarray | None = None
         self._last_states: np.ndarray | None = None
@@ -153,7 +173,7 @@ class TrajectoryQP:
 
     # ----------------------------------------------------------------- pattern
     def _px(self, t: np.ndarray, i: int) -> np.ndarray:
-        """Column of state component i at step t (t = 1..N)."""
+        """Column of state component i at step t (t = 1..N) in a block."""
         return self.ox + 4 * (np.asarray(t) - 1) + i
 
     def _build_pattern(self) -> None:
@@ -210,10 +230,11 @@ class TrajectoryQP:
             a_ent.add('budget', np.full(cols.size, self.r_b), cols)
             a_ent.add('b_I', [self.r_b + 1], [self.ob])
         self.a_entries = a_ent
-        self.a_indices, self.a_indptr, self.a_perm = a_ent.csc_structure((self.m, self.n))
+        indices, indptr, self.a_perm = a_ent.csc_structure((self.m1, self.n1))
+        self.a_indices, self.a_indptr = _block_diagonal(indices, indptr, self.m1, self.B)
 
         p_ent = _Entries()
-        p_ent.add('diag', np.arange(self.n), np.arange(self.n))
+        p_ent.add('diag', np.arange(self.n1), np.arange(self.n1))
         # The control cost couples consecutive headings and speeds; the budget's Hessian
         # couples consecutive positions (and speeds: those entries are shared).
         p_ent.add('ctl_off', self._px(t1[:, None], 0) + comps[None, :],
@@ -222,12 +243,13 @@ class TrajectoryQP:
             p_ent.add('pos_off', self._px(t1[:, None], 0) + xy[None, :],
                       self._px(t1[:, None] + 1, 0) + xy[None, :])
         self.p_entries = p_ent
-        self.p_indices, self.p_indptr, self.p_perm = p_ent.csc_structure((self.n, self.n))
+        indices, indptr, self.p_perm = p_ent.csc_structure((self.n1, self.n1))
+        self.p_indices, self.p_indptr = _block_diagonal(indices, indptr, self.n1, self.B)
 
     # --------------------------------------------------------- constant values
-    def _build_constant_values(self) -> None:
-        """Cost values and matrix entries that never change for this agent and shape."""
-        c, n_steps, dt = self.cost, self.N, self.dt
+    def _cost_values(self, c: AgentCost) -> tuple[np.ndarray, np.ndarray]:
+        """One block's P entries (pattern order) and step 0's control cross term for cost c."""
+        n_steps, dt = self.N, self.dt
         beta = c.trust_weight
         # Control cost and control trust region, per step and control (N, 2):
         # w_t (s_{t+1} - s_t)^2 / dt^2 with w_t = mu^(t+1) R + beta.
@@ -235,7 +257,7 @@ class TrajectoryQP:
         ctl_w = np.stack([mark * c.control_weights[0] + beta,
                           mark * c.control_weights[1] + beta], -1)
         curv = 2.0 * ctl_w / (dt * dt)            # OSQP's P is twice the quadratic form
-        diag = np.zeros(self.n)
+        diag = np.zeros(self.n1)
         states_diag = np.full((n_steps, 4), 2.0 * beta)
         states_diag[:, 2:] += curv                # s_{t+1} of step t's term
         states_diag[:-1, 2:] += curv[1:]          # s_t of step t's term (t >= 1)
@@ -251,11 +273,28 @@ class TrajectoryQP:
         p_base = np.zeros(self.p_entries.count)
         p_base[blocks['diag']] = diag
         p_base[blocks['ctl_off']] = -curv[1:].ravel()     # pairs (s_t, s_{t+1}), t >= 1
-        self.p_base = p_base
+        # q's constant part: the control cost's cross term with the measured s_0 (step 0),
+        # scaled by s_0 at each solve; the goal terms are added per solve.
+        return p_base, -curv[0]
+
+    def _build_constant_values(self) -> None:
+        """Cost values and matrix entries that never change for these agents and shape."""
+        n_steps, dt = self.N, self.dt
+        values = [self._cost_values(c) for c in self.costs]
+        self.p_base = np.concatenate([p for p, _ in values])
+        self.q_s0 = np.array([q_s0 for _, q_s0 in values])              # (B, 2)
+        # per-block factors of the linear cost: trust region and goal (B, ...)
+        beta = np.array([c.trust_weight for c in self.costs])
+        self.q_trust = (-2.0 * beta)[:, None, None]
+        self.q_trust_ctl = (-2.0 * beta / dt)[:, None, None]
+        self.q_goal = np.array([[2.0 * c.goal_weights[0], 2.0 * c.goal_weights[1]]
+                                for c in self.costs])
+        c = self.cost
+        blocks = self.p_entries.blocks
         self.p_hess = np.zeros(self.p_entries.count)
         if self.shape.budget:
             self.hess_diag, self.hess_off = budget_hessian(n_steps, c.inconvenience_weights)
-            hd = np.zeros(self.n)
+            hd = np.zeros(self.n1)
             hd[:4 * n_steps] = self.hess_diag.ravel()
             self.p_hess[blocks['diag']] = hd
             k = n_steps - 1
@@ -264,9 +303,6 @@ class TrajectoryQP:
             speed_off = np.zeros((k, 2))
             speed_off[:k - 1, 1] = self.hess_off[2 * k:]      # (v_t, v_{t+1}), t <= N-2
             self.p_hess[blocks['ctl_off']] = speed_off.ravel()
-        # q's constant part: the control cost's cross term with the measured s_0 (step 0),
-        # scaled by s_0 at each solve; the goal terms are added per solve.
-        self.q_s0 = -curv[0]
 
         a_data = np.zeros(self.a_entries.count)
         b = self.a_entries.blocks
@@ -283,8 +319,8 @@ class TrajectoryQP:
             a_data[b['b_I']] = 1.0
         self.a_data = a_data
 
-        lo = np.full(self.m, -INF)
-        hi = np.full(self.m, INF)
+        lo = np.full(self.m1, -INF)
+        hi = np.full(self.m1, INF)
         lim = self.limits
         # control box as differences: s_{t+1} - s_t in dt [-max, max] (step 0 per solve)
         self.u_step = dt * np.array([lim.omega_max, lim.accel_max])
@@ -294,12 +330,12 @@ class TrajectoryQP:
         lo[self.r_s:self.r_b] = 0.0
         if self.shape.budget:
             lo[self.r_b + 1] = 0.0
-        self.lo, self.hi = lo, hi
-        self.q = np.zeros(self.n)
+        q = np.zeros(self.n1)
         if self.W:
-            self.q[self.os:self.ob] = self.wall_slack_weight
+            q[self.os:self.ob] = self.wall_slack_weight
         if self.shape.budget:
-            self.q[self.ob] = BUDGET_SLACK_PENALTY
+            q[self.ob] = BUDGET_SLACK_PENALTY
+        self.lo, self.hi, self.q = (np.tile(x, self.B) for x in (lo, hi, q))
 
     # ------------------------------------------------------------- value maps
     def _build_value_maps(self) -> None:
@@ -310,21 +346,30 @@ class TrajectoryQP:
         arrays already in CSC order (no permutation, no allocation). Positions that have no
         pattern entry (the heading and speed of step 0, which are the constant x_0; the
         budget gradient's unused components) point at one extra dump slot past the end.
+        Blocks side by side: block b's CSC values follow block b - 1's (block diagonal).
         """
-        n_steps, m_oth, w_walls = self.N, self.M, self.W
+        n_steps, m_oth, w_walls, n_blocks = self.N, self.M, self.W, self.B
         count = self.a_entries.count
-        dump = count
+        dump = n_blocks * count
         pos = np.empty(count, np.int64)
         pos[self.a_perm] = np.arange(count)
         blk = self.a_entries.blocks
-        # Dynamics coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) x step x (x row, y row),
-        # in the layout of the complex (4, N) array _dynamics_coefficients makes.
-        coef = np.full((4, n_steps, 2), dump, np.int64)
+
+        def in_blocks(one: np.ndarray) -> np.ndarray:
+            """One block's positions (dump = count) for every block, (B,) + one.shape."""
+            offset = (np.arange(n_blocks) * count).reshape((n_blocks,) + (1,) * one.ndim)
+            out = one[None] + offset
+            out[np.broadcast_to(one == count, out.shape)] = dump
+            return out
+
+        # Dynamics coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) x block x step x (x row,
+        # y row), in the layout of the complex (4, B N) array of row coefficients.
+        coef = np.full((4, n_steps, 2), count, np.int64)
         coef[0, 1:] = pos[blk['dyn_th']].reshape(n_steps - 1, 2)
         coef[1, 1:] = pos[blk['dyn_v']].reshape(n_steps - 1, 2)
         coef[2] = pos[blk['dyn_th_next']].reshape(n_steps, 2)
         coef[3] = pos[blk['dyn_v_next']].reshape(n_steps, 2)
-        self.pos_dyn = coef
+        self.pos_dyn = np.ascontiguousarray(in_blocks(coef).transpose(1, 0, 2, 3))
         # (theta_t, v_t, theta_{t+1}, v_{t+1}) coefficients from (dz, dz/dv, dz/domega,
         # dz/da): the row is p_{t+1} - p_t - i dz theta_t - dz/dv v_t
         # - dz/domega (theta_{t+1} - theta_t) / dt - dz/da (v_{t+1} - v_t) / dt.
@@ -338,12 +383,12 @@ class TrajectoryQP:
                                  [0, 1, 0, 0],
                                  [0, 0, 1, 0],
                                  [0, 0, 0, 1]], complex)
-        if m_oth:
+        if m_oth:                         # one block (checked in __init__)
             self.pos_col = pos[blk['col']].reshape(m_oth, n_steps, 3).copy()
             self.col_coef = np.empty((m_oth, n_steps, 3))
         if w_walls:
-            self.pos_wall = pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., :2].copy()
-        if self.shape.budget:
+            self.pos_wall = in_blocks(pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., :2])
+        if self.shape.budget:             # one block (checked in __init__)
             grid = np.full((n_steps + 1, 4), dump, np.int64)
             bud = pos[blk['budget']]
             grid[1:, [0, 1, 3]] = bud[:3 * n_steps].reshape(n_steps, 3)
@@ -370,34 +415,38 @@ class TrajectoryQP:
             self.hess_full = full
             self.hess_dense = np.ascontiguousarray(full[4:, 4:])    # over x_1..x_N
             self.pos_budget_flat = grid.ravel()
-        self.ax_work = np.append(self.a_data[self.a_perm], 0.0)
-        self.ax = self.ax_work[:count]
+        ax_work = np.append(np.tile(self.a_data[self.a_perm], n_blocks), 0.0)
         if self.shape.budget:
             self.pos_budget_slack = pos[blk['budget']][-1]
-            self.ax_work[self.pos_budget_slack] = -1.0
+            ax_work[self.pos_budget_slack] = -1.0
             self._budget_scale = 1.0
         if w_walls:
-            self.ax_work[pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., 2]] = 1.0
-        self.px_base = self.p_base[self.p_perm]
+            ax_work[in_blocks(pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., 2])] = 1.0
+        self.px_base = np.concatenate([
+            self.p_base[b * self.p_entries.count:(b + 1) * self.p_entries.count][self.p_perm]
+            for b in range(n_blocks)])
         self.px_hess = self.p_hess[self.p_perm]
         self.reach = self.limits.accel_max * self.dt * np.arange(1, n_steps + 1)
         self.u_max = np.array([self.limits.omega_max, self.limits.accel_max])
         self.u_min = -self.u_max
-        self.goal_cols = (self._px(n_steps, 0), self._px(n_steps, 1))
         self.lo[self.lo == -INF] = -OSQP_INF
         self.hi[self.hi == INF] = OSQP_INF
         # q, l, u and the A values live in one buffer, so one sum checks them all for
         # NaN/inf before they reach OSQP (with every bound at most +-OSQP_INF, the sum of
         # finite data stays finite).
-        sizes = (self.n, self.m, self.m, count + 1)
+        sizes = (self.n, self.m, self.m, dump + 1)
         buffer = np.empty(sum(sizes))
         ends = np.cumsum(sizes)
         self.q = self._into(buffer, ends[0] - sizes[0], self.q)
         self.lo = self._into(buffer, ends[1] - sizes[1], self.lo)
         self.hi = self._into(buffer, ends[2] - sizes[2], self.hi)
-        self.ax_work = self._into(buffer, ends[3] - sizes[3], self.ax_work)
-        self.ax = self.ax_work[:count]
+        self.ax_work = self._into(buffer, ends[3] - sizes[3], ax_work)
+        self.ax = self.ax_work[:dump]
         self._buffer = buffer
+        # the same vectors by block (views)
+        self.q2 = self.q.reshape(n_blocks, self.n1)
+        self.lo2 = self.lo.reshape(n_blocks, self.m1)
+        self.hi2 = self.hi.reshape(n_blocks, self.m1)
 
     @staticmethod
     def _into(buffer: np.ndarray, start: int, values: np.ndarray) -> np.ndarray:
@@ -412,7 +461,7 @@ class TrajectoryQP:
               budget: float | None = None, budget_lin: np.ndarray | None = None,
               budget_multiplier: float = 0.0, soft_budget: bool = False) -> QPSolution:
         """
-        Solve the QP linearised about (lin_states, lin_controls).
+        Solve the QP (of one block) linearised about (lin_states, lin_controls).
 
         x0 (4,): measured state. goal (3,): [gx, gy, heading]. lin_states (N+1, 4) with row 0
         equal to x0; lin_controls (N, 2). others (M, N+1, 2): the other agents' planned
@@ -426,59 +475,92 @@ class TrajectoryQP:
         rounding), whatever OSQP's tolerance: its controls are OSQP's, clipped to the box (and
         to the speed bounds' reach), and its states their exact linear rollout.
         """
-        n_steps = self.N
+        if self.B != 1:
+            raise ValueError(f'a QP of {self.B} blocks is solved by solve_blocks')
+        return self._solve(x0[None], goal[None], lin_states[None], lin_controls[None], others,
+                           walls[None], budget, budget_lin, budget_multiplier, soft_budget,
+                           lin_states, True)[2][0]
+
+    def solve_blocks(self, x0: np.ndarray, goal: np.ndarray, lin_states: np.ndarray,
+                     lin_controls: np.ndarray, walls: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, list[QPSolution]]:
+        """
+        Solve the B independent problems side by side, one linearisation each.
+
+        As ``solve``, with a leading block axis: x0 (B, 4), goal (B, 3), lin_states
+        (B, N+1, 4), lin_controls (B, N, 2), walls (B, W, 3). Returns the states
+        (B, N+1, 4) and controls (B, N, 2) of all blocks and each block's solution (views
+        of those; status and OSQP's counts are the QP's). Passing the returned states back
+        as lin_states linearises at this QP's own answer (its warm start is kept).
+        """
+        return self._solve(x0, goal, lin_states, lin_controls, _NO_OTHERS, walls, None, None,
+                           0.0, False, lin_states, False)
+
+    def _solve(self, x0: np.ndarray, goal: np.ndarray, lin_states: np.ndarray,
+               lin_controls: np.ndarray, others: np.ndarray, walls: np.ndarray,
+               budget: float | None, budget_lin: np.ndarray | None, budget_multiplier: float,
+               soft_budget: bool, lin_key: np.ndarray, single: bool
+               ) -> tuple[np.ndarray, np.ndarray, list[QPSolution]]:
+        """Solve with block-axis data; ``lin_key`` is the caller's linearisation object."""
+        n_steps, n_blocks = self.N, self.B
         c = self.cost
         lam = float(budget_multiplier) if self.shape.budget else 0.0
         ax_work, lo, hi, q = self.ax_work, self.lo, self.hi, self.q
+        lo2, hi2, q2 = self.lo2, self.hi2, self.q2
         nx = 4 * n_steps
         dt = self.dt
 
         # Position dynamics rows: p_{t+1} - p_t - (derivatives) . (x_t, u_t) = c_t, with the
         # controls written as heading / speed differences (module docstring).
-        th, v = lin_states[:-1, 2], lin_states[:-1, 3]
-        om, acc = lin_controls[:, 0], lin_controls[:, 1]
-        parts = dynamics.linearize_parts(th, v, om, acc, dt)
+        lin_flat = lin_states[:, :-1].reshape(-1, 4)        # (B N, 4): a view for one block
+        ctl_flat = lin_controls.reshape(-1, 2)
+        parts = dynamics.linearize_parts(lin_flat[:, 2], lin_flat[:, 3], ctl_flat[:, 0],
+                                         ctl_flat[:, 1], dt)
         # one product gives the row coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) and the
         # derivatives (i dz, dz/dv, dz/domega, dz/da) of the position step
         mixed = self.dyn_mix @ parts
         coef, deriv = mixed[:4], mixed[4:]
-        ax_work[self.pos_dyn] = coef.view(float).reshape(4, n_steps, 2)
+        ax_work[self.pos_dyn] = coef.view(float).reshape(4, n_blocks, n_steps, 2)
         # c_t = f - A xbar - B ubar (position part): the displacement minus its first-order
         # terms at the linearisation point
-        lin4 = np.concatenate((lin_states[:-1, 2:], lin_controls), axis=1).T
+        lin4 = np.concatenate((lin_flat[:, 2:], ctl_flat), axis=1).T
         rhs = parts[0] - (deriv * lin4).sum(axis=0)
         self._lin = (deriv, rhs)         # for _exact_plan
-        dyn_rows = rhs.view(float)
-        lo[:2 * n_steps] = dyn_rows
-        hi[:2 * n_steps] = dyn_rows
+        dyn_rows = rhs.view(float).reshape(n_blocks, 2 * n_steps)
+        lo2[:, :2 * n_steps] = dyn_rows
+        hi2[:, :2 * n_steps] = dyn_rows
         # Step 0: x_0 = xbar_0 is a constant; p_0 and its heading and speed terms move to
         # the right-hand side.
-        first = rhs[0] + complex(lin_states[0, 0], lin_states[0, 1]) \
-            - coef[0, 0] * th[0] - coef[1, 0] * v[0]
-        lo[0] = hi[0] = first.real
-        lo[1] = hi[1] = first.imag
-        x0_th_v = (float(x0[2]), float(x0[3]))
+        # (scalar arithmetic: a handful of blocks at most)
+        for b, (px0, py0, th0, v0) in enumerate(lin_states[:, 0].tolist()):
+            k = b * n_steps
+            first = rhs[k] + complex(px0, py0) - coef[0, k] * th0 - coef[1, k] * v0
+            lo2[b, 0] = hi2[b, 0] = first.real
+            lo2[b, 1] = hi2[b, 1] = first.imag
+        x0_th_v = x0[:, 2:].tobytes()
         if x0_th_v != self._bounds_x0:
             # Step 0's control box is on theta_1 - theta_0 and v_1 - v_0; speed bounds on
             # future states, loosened to what the limits can reach from a measured speed
             # outside them (so a noisy x_0 never makes the QP infeasible).
-            th0, v0 = x0_th_v
-            lo[self.r_u], hi[self.r_u] = th0 - self.u_step[0], th0 + self.u_step[0]
-            lo[self.r_u + 1], hi[self.r_u + 1] = v0 - self.u_step[1], v0 + self.u_step[1]
+            th0, v0 = x0[:, 2], x0[:, 3]
+            lo2[:, self.r_u] = th0 - self.u_step[0]
+            hi2[:, self.r_u] = th0 + self.u_step[0]
+            lo2[:, self.r_u + 1] = v0 - self.u_step[1]
+            hi2[:, self.r_u + 1] = v0 + self.u_step[1]
             lim = self.limits
-            lo[self.r_v:self.r_col] = np.minimum(lim.v_min, v0 + self.reach)
-            hi[self.r_v:self.r_col] = np.maximum(lim.v_max, v0 - self.reach)
+            lo2[:, self.r_v:self.r_col] = np.minimum(lim.v_min, v0[:, None] + self.reach)
+            hi2[:, self.r_v:self.r_col] = np.maximum(lim.v_max, v0[:, None] - self.reach)
             self._bounds_x0 = x0_th_v
 
-        if self.M:
+        if self.M:                        # one block (checked in __init__)
             r2 = c.collision_radius ** 2
             oth = others[:, 1:, :]
-            diff = lin_states[None, 1:, :2] - oth                  # (M, N, 2)
+            diff = lin_states[0, None, 1:, :2] - oth               # (M, N, 2)
             dist2 = np.einsum('mtk,mtk->mt', diff, diff)
             close = dist2 < 1e-12
             if close.any():
                 # Guard p_bar = p_j: linearise at a point 1 mm to the agent's left instead.
-                th1 = lin_states[1:, 2]
+                th1 = lin_states[0, 1:, 2]
                 left = np.stack([-np.sin(th1), np.cos(th1)], -1) * 1e-3
                 diff = np.where(close[..., None], left[None], diff)
                 dist2 = np.einsum('mtk,mtk->mt', diff, diff)
@@ -495,29 +577,27 @@ class TrajectoryQP:
             lo[self.r_col:self.r_e] = ((r2 + dist2 + 2.0 * np.einsum('mtk,mtk->mt', diff, oth))
                                        * scale).ravel()
         if self.W:
-            ax_work[self.pos_wall] = walls[:, None, :2]
-            lo[self.r_wall:self.r_s] = np.repeat(walls[:, 2], n_steps)
+            ax_work[self.pos_wall] = walls[:, :, None, :2]
+            lo2[:, self.r_wall:self.r_s] = np.repeat(walls[:, :, 2], n_steps, axis=1)
 
         # Linear cost: trust region -2 beta xbar on the states, -2 beta ubar . u on the
         # controls (u_t = (s_{t+1} - s_t) / dt), step 0's control cost with the measured s_0,
         # the goal.
-        beta = c.trust_weight
-        qs = q[:nx].reshape(n_steps, 4)
-        np.multiply(lin_states[1:], -2.0 * beta, out=qs)
-        ctl = lin_controls * (-2.0 * beta / dt)
-        qs[:, 2:] += ctl
-        qs[:-1, 2:] -= ctl[1:]
-        qs[0, 2:] += self.q_s0 * lin_states[0, 2:]
-        q[self.goal_cols[0]] -= 2 * c.goal_weights[0] * goal[0]
-        q[self.goal_cols[1]] -= 2 * c.goal_weights[1] * goal[1]
-        if self.shape.budget:
+        qs = q2[:, :nx].reshape(n_blocks, n_steps, 4)
+        np.multiply(lin_states[:, 1:], self.q_trust, out=qs)
+        ctl = lin_controls * self.q_trust_ctl
+        qs[:, :, 2:] += ctl
+        qs[:, :-1, 2:] -= ctl[:, 1:]
+        qs[:, 0, 2:] += self.q_s0 * lin_states[:, 0, 2:]
+        qs[:, -1, :2] -= self.q_goal * goal[:, :2]
+        if self.shape.budget:             # one block (checked in __init__)
             assert budget is not None and budget_lin is not None
             # c is quadratic in the states: c = x'Hx/2 + b'x + w3 |g|^2 with b = -2 w3 g at
             # x_N, so its value and gradient at budget_lin take one matrix product.
             w3 = c.inconvenience_weights[2]
             x_flat = budget_lin.ravel()
             grad = self.hess_full @ x_flat
-            gx, gy, gth = float(goal[0]), float(goal[1]), float(goal[2])
+            gx, gy, gth = float(goal[0, 0]), float(goal[0, 1]), float(goal[0, 2])
             val = (0.5 * float(x_flat @ grad)
                    - 2 * w3 * (gx * x_flat[-4] + gy * x_flat[-3] + gth * x_flat[-2])
                    + w3 * (gx * gx + gy * gy + gth * gth))
@@ -549,39 +629,46 @@ class TrajectoryQP:
             self._solver.update_data_mat(P_x=px if lam != self._last_lam else None,
                                          P_i=None, A_x=self.ax, A_i=None)
             self._last_lam = lam
-            if lin_states is not self._last_states and lin_states is not self._last_lin \
+            if lin_key is not self._last_states and lin_key is not self._last_lin \
                     and self._last_z is not None:
                 # A new linearisation point that is not this QP's last answer (the first
                 # solve of an MPC step, or a plan from another QP): start ADMM there; the
                 # trust region keeps the answer near it (~15 % fewer iterations there).
-                start = self._last_z.copy()      # (its slack part backs the last answer)
-                start[:nx] = lin_states[1:].ravel()
-                self._solver.warm_start(start)
-        self._last_lin = lin_states
+                warm = self._last_z.copy()      # (its slack part backs the last answer)
+                warm.reshape(n_blocks, self.n1)[:, :nx] = lin_states[:, 1:].reshape(
+                    n_blocks, nx)
+                self._solver.warm_start(warm)
+        self._last_lin = lin_key
         self._solver.solve()
-        sol = self._unpack(self._solver, x0)
-        self._last_states = sol.states
-        if sol.status not in OK_STATUSES:
+        result = self._unpack(self._solver, x0)
+        sols = result[2]
+        self._last_states = sols[0].states if single else result[0]
+        if sols[0].status not in OK_STATUSES:
             # After a failure OSQP's warm start (or factorisation) may be unusable: set up
             # afresh at the next solve, so one bad step never poisons the later ones.
             self._solver = None
-        return sol
+        return result
 
-    def _failed(self, x0: np.ndarray, status: str) -> QPSolution:
-        """Return a solve refused before OSQP: NaN plan, the reason as its status."""
-        n_steps = self.N
-        states = np.full((n_steps + 1, 4), np.nan)
-        states[0] = x0
-        return QPSolution(states=states, controls=np.full((n_steps, 2), np.nan),
-                          collision_slack=np.full((self.M, n_steps), np.nan),
-                          wall_slack=np.full((self.W, n_steps), np.nan),
-                          budget_slack=0.0, budget_dual=0.0, status=status, iterations=0,
-                          solve_ms=0.0)
+    def _failed(self, x0: np.ndarray, status: str
+                ) -> tuple[np.ndarray, np.ndarray, list[QPSolution]]:
+        """Return a solve refused before OSQP: NaN plans, the reason as their status."""
+        n_steps, n_blocks = self.N, self.B
+        states = np.full((n_blocks, n_steps + 1, 4), np.nan)
+        states[:, 0] = x0
+        controls = np.full((n_blocks, n_steps, 2), np.nan)
+        return states, controls, [
+            QPSolution(states=states[b], controls=controls[b],
+                       collision_slack=np.full((self.M, n_steps), np.nan),
+                       wall_slack=np.full((self.W, n_steps), np.nan),
+                       budget_slack=0.0, budget_dual=0.0, status=status, iterations=0,
+                       solve_ms=0.0)
+            for b in range(n_blocks)]
 
     def _setup(self, px: np.ndarray, ax: np.ndarray) -> None:
         p_mat = sp.csc_matrix((px, self.p_indices, self.p_indptr), shape=(self.n, self.n))
         a_mat = sp.csc_matrix((ax, self.a_indices, self.a_indptr), shape=(self.m, self.n))
-        assert p_mat.nnz == self.p_entries.count and a_mat.nnz == self.a_entries.count
+        assert p_mat.nnz == self.B * self.p_entries.count
+        assert a_mat.nnz == self.B * self.a_entries.count
         s = self.settings
         solver = osqp.OSQP()
         solver.setup(p_mat, self.q, a_mat, self.lo, self.hi, verbose=False,
@@ -594,8 +681,9 @@ class TrajectoryQP:
         # wrapper's per-call checks and result objects (~0.05 ms per QP, a tenth of a QP).
         self._solver = _CompiledSolver(solver)
 
-    def _unpack(self, solver: '_CompiledSolver', x0: np.ndarray) -> QPSolution:
-        n_steps = self.N
+    def _unpack(self, solver: '_CompiledSolver', x0: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, list[QPSolution]]:
+        n_steps, n_blocks = self.N, self.B
         info = solver.info
         status = str(info.status)
         if status == 'interrupted':
@@ -612,22 +700,27 @@ class TrajectoryQP:
             z = np.full(self.n, np.nan)
             if status in OK_STATUSES:
                 status = 'non-finite solution'
+        by_block = z.reshape(n_blocks, self.n1)
+        osqp_states = by_block[:, :4 * n_steps].reshape(n_blocks, n_steps, 4)
         if ok:
-            states, controls = self._exact_plan(x0, z[:4 * n_steps].reshape(n_steps, 4))
+            states, controls = self._exact_plan(x0, osqp_states)
         else:
-            states = np.empty((n_steps + 1, 4))
-            states[0] = x0
-            states[1:] = z[:4 * n_steps].reshape(n_steps, 4)
-            controls = np.full((n_steps, 2), np.nan)
+            states = np.empty((n_blocks, n_steps + 1, 4))
+            states[:, 0] = x0
+            states[:, 1:] = osqp_states
+            controls = np.full((n_blocks, n_steps, 2), np.nan)
         budget_slack = float(z[self.ob]) if self.shape.budget else 0.0
         dual = 0.0
         if self.shape.budget and ok:
             dual = max(float(solver.solution.y[self.r_b]) * self._budget_scale, 0.0)
-        return QPSolution(states=states, controls=controls,
-                          collision_slack=z[self.oe:self.os].reshape(self.M, n_steps),
-                          wall_slack=z[self.os:self.ob].reshape(self.W, n_steps),
-                          budget_slack=budget_slack, budget_dual=dual, status=status,
-                          iterations=int(info.iter), solve_ms=1e3 * info.run_time)
+        iterations, solve_ms = int(info.iter), 1e3 * info.run_time
+        return states, controls, [
+            QPSolution(states=states[b], controls=controls[b],
+                       collision_slack=by_block[b, self.oe:self.os].reshape(self.M, n_steps),
+                       wall_slack=by_block[b, self.os:self.ob].reshape(self.W, n_steps),
+                       budget_slack=budget_slack, budget_dual=dual, status=status,
+                       iterations=iterations, solve_ms=solve_ms)
+            for b in range(n_blocks)]
 
     def _exact_plan(self, x0: np.ndarray, osqp_states: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -638,38 +731,50 @@ class TrajectoryQP:
         and the linearised dynamics exactly. The controls are the differences over dt of
         OSQP's headings and (bounded) speeds, clipped to the box; theta and v are x_0 plus dt
         times their cumulative sums; the position increments are the linearised
-        displacements.
+        displacements. Block axis first: x0 (B, 4), osqp_states (B, N, 4).
         """
         deriv, rhs = self._lin
-        dt, n_steps = self.dt, self.N
-        states = np.empty((n_steps + 1, 4))
-        states[0] = x0
-        th_v = states[:, 2:]
-        th_v[1:] = osqp_states[:, 2:]
+        dt, n_steps, n_blocks = self.dt, self.N, self.B
+        states = np.empty((n_blocks, n_steps + 1, 4))
+        states[:, 0] = x0
+        th_v = states[:, :, 2:]
+        th_v[:, 1:] = osqp_states[:, :, 2:]
         # The speed rows too were met only to tolerance: speeds into their bounds first.
         # Clipping is 1-Lipschitz and the bounds move by at most accel_max dt per step, so
         # the accelerations between clipped speeds leave the box by tolerance at most.
-        v = th_v[1:, 1]
-        np.minimum(np.maximum(v, self.lo[self.r_v:self.r_col], out=v),
-                   self.hi[self.r_v:self.r_col], out=v)
-        u = np.subtract(th_v[1:], th_v[:-1])
+        v = th_v[:, 1:, 1]
+        np.minimum(np.maximum(v, self.lo2[:, self.r_v:self.r_col], out=v),
+                   self.hi2[:, self.r_v:self.r_col], out=v)
+        u = np.subtract(th_v[:, 1:], th_v[:, :-1])
         u *= 1.0 / dt
         clipped_u = np.minimum(np.maximum(u, self.u_min), self.u_max)
         if (clipped_u != u).any():
             # controls into the box; theta and v their exact integrals again (the speeds
             # move by the accumulated clipping: tolerance-sized)
             u = clipped_u
-            np.cumsum(u, axis=0, out=th_v[1:])
-            th_v[1:] *= dt
-            th_v[1:] += x0[2:]
+            np.cumsum(u, axis=1, out=th_v[:, 1:])
+            th_v[:, 1:] *= dt
+            th_v[:, 1:] += x0[:, None, 2:]
         # position step: c_t + (i dz, dz/dv, dz/domega, dz/da) . (theta_t, v_t, u_t)
-        step = (deriv * np.concatenate((th_v[:-1], u), axis=1).T).sum(axis=0)
+        lin4 = np.concatenate((th_v[:, :-1], u), axis=2).reshape(-1, 4)
+        step = (deriv * lin4.T).sum(axis=0)
         step += rhs
-        pos = step.cumsum()
-        pos += complex(x0[0], x0[1])
-        states[1:, 0] = pos.real
-        states[1:, 1] = pos.imag
+        # positions as complex numbers px + i py: a view of the states' first two columns
+        pos = states.view(complex)[:, :, 0]
+        np.add(step.reshape(n_blocks, n_steps).cumsum(axis=1), pos[:, :1], out=pos[:, 1:])
         return states, u
+
+
+def _block_diagonal(indices: np.ndarray, indptr: np.ndarray, n_rows: int, blocks: int
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """CSC indices and indptr of ``blocks`` copies of one pattern along the diagonal."""
+    count = int(indptr[-1])
+    return (np.concatenate([indices + b * n_rows for b in range(blocks)]),
+            np.concatenate([indptr[:-1] + b * count for b in range(blocks)]
+                           + [[blocks * count]]))
+
+
+_NO_OTHERS = np.zeros((0, 0, 2))
 
 
 class _CompiledSolver:

@@ -276,6 +276,10 @@ class ReferenceIBRSolver(IBRSolver):
         return ReferenceAgentOptimizer(name, cost, p.limits, p.horizon, p.dt, p.solver,
                                        p.wall_slack_weight, solver=self.solver)
 
+    def _side_by_side_ideals(self) -> None:
+        """One CVXPY problem per agent: the ideal problems are solved one at a time."""
+        return None
+
 
 class ReferencePlanner(Planner):
     """``Planner`` with every subproblem solved by CVXPY + ECOS (see the module docstring)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+from typing import Sequence
 
 from legible_nav import dynamics
 from legible_nav.interfaces import QPStat
@@ -125,6 +126,75 @@ def _turning_guess(x0: np.ndarray, turn: float, speed: float, horizon: int, dt: 
     states = dynamics.rollout(np.array([x0[0], x0[1], x0[2], speed]), controls, dt)
     states[0] = x0      # as above: step 0 about the measured state
     return Trajectory(states, controls)
+
+
+class SideBySideIdeals:
+    """
+    Several agents' ideal problems (paper Problem 3) solved together, one QP per iteration.
+
+    The ideal problems are independent, so each SCP iteration solves all of them as one
+    block-diagonal QP (``TrajectoryQP`` with ``blocks``): one OSQP call and one pass of the
+    QP's numpy for all agents instead of one each, the answers those of the separate QPs to
+    OSQP's tolerance (docs/performance.md). Keeps one warm-started QP per shape.
+    """
+
+    def __init__(self, costs: Sequence[AgentCost], limits: Limits, horizon: int, dt: float,
+                 settings: SolverSettings, wall_slack_weight: float) -> None:
+        """``costs``: the cost of each block, the first agent's first; later ones repeat."""
+        self.costs = list(costs)
+        self.limits = limits
+        self.horizon = horizon
+        self.dt = dt
+        self.settings = settings
+        self.wall_slack_weight = wall_slack_weight
+        self._qps: dict[tuple[int, int], TrajectoryQP] = {}
+
+    def reset(self) -> None:
+        """Drop warm starts (new episode)."""
+        self._qps.clear()
+
+    def iterations(self, n_agents: int) -> int | None:
+        """SCP iterations for the first ``n_agents`` costs, None where they differ."""
+        counts = {c.ideal_iterations for c in self._costs(n_agents)}
+        return counts.pop() if len(counts) == 1 else None
+
+    def _costs(self, n_agents: int) -> list[AgentCost]:
+        return self.costs[:1] + [self.costs[-1]] * (n_agents - 1) if n_agents > 1 \
+            else self.costs[:1]
+
+    def solve(self, names: Sequence[str], x0: np.ndarray, goals: np.ndarray,
+              walls: np.ndarray, inits: Sequence[Trajectory], log: SolveLog | None = None
+              ) -> list[Trajectory] | None:
+        """
+        Every agent's ideal plan by ``iterations`` SCP iterations from ``inits``.
+
+        x0 (B, 4), goals (B, 3), walls (B, W, 3): one row per agent, in ``names`` order
+        (B >= 2). None when a QP fails: the caller then solves each problem alone, so one
+        agent's failure does not decide the others' plans.
+        """
+        n_agents = len(inits)
+        iterations = self.iterations(n_agents)
+        assert iterations is not None
+        key = (n_agents, walls.shape[1])
+        qp = self._qps.get(key)
+        if qp is None:
+            qp = TrajectoryQP(QPShape(self.horizon, 0, walls.shape[1], False, n_agents),
+                              self._costs(n_agents), self.limits, self.dt, self.settings,
+                              self.wall_slack_weight)
+            self._qps[key] = qp
+        states = np.stack([t.states for t in inits])
+        controls = np.stack([t.controls for t in inits])
+        label = ','.join(names)
+        for _ in range(iterations):
+            states, controls, sols = qp.solve_blocks(x0, goals, states, controls, walls)
+            if log is not None:
+                first = sols[0]
+                log.stats.append(QPStat(label, 'ideal', first.status, first.iterations,
+                                        first.solve_ms))
+            if sols[0].status not in OK_STATUSES:
+                return None
+        return [Trajectory(sol.states, sol.controls, max_slack=_largest(sol.wall_slack))
+                for sol in sols]
 
 
 class SCPAgent:

@@ -176,3 +176,37 @@ def test_human_presets_plan_from_the_human_side():
     for model in ('ibr', 'oc', 'less_cooperative', 'unaware'):
         result = Planner(human_preset(model), name='human').plan(head_on_obs())
         assert np.all(np.isfinite(result.control))
+
+
+def test_ideals_side_by_side_equal_the_ideals_one_agent_at_a_time():
+    obs = head_on_obs()
+    together = Planner().plan(obs)
+    one_at_a_time = Planner()
+    one_at_a_time.ibr.ideals = None         # what the reference planner does
+    alone = one_at_a_time.plan(obs)
+    kinds = [(s.agent, s.kind) for s in together.diagnostics.qp_stats]
+    assert kinds[:3] == [('robot,robot_model_0', 'ideal')] * 3
+    assert [s.kind for s in alone.diagnostics.qp_stats][:6] == ['ideal'] * 6
+    assert np.abs(together.robot_states[:, :2] - alone.robot_states[:, :2]).max() < 5e-3
+    assert np.abs(together.human_states[0][:, :2] - alone.human_states[0][:, :2]).max() < 5e-3
+
+
+def test_a_failed_side_by_side_solve_leaves_each_ideal_to_its_own_qp():
+    planner = Planner()
+    solver = planner.ibr
+    x0, goal = np.array([0.0, 0.0, 0.0, 0.8]), np.array([10.0, 0.0, 0.0])
+    humans = np.array([[4.0, 0.1, math.pi, 0.8]])
+    human_goals = np.array([[-6.0, 0.0, math.pi]])
+    no_walls, no_peripheral = np.zeros((0, 3)), np.zeros((0, N + 1, 2))
+    first = solver.solve(x0, goal, humans, human_goals, no_peripheral, no_walls, no_walls)
+    # a bad linearisation of the human's part makes the QP of both refuse its data
+    bad = solver.ideals._qps[(2, 0)]
+    bad.q_trust = bad.q_trust.copy()
+    bad.q_trust[1] = np.nan
+    second = solver.solve(x0, goal, humans, human_goals, no_peripheral, no_walls, no_walls)
+    stats = [(s.agent, s.kind, s.status) for s in second.log.stats]
+    assert stats[0] == ('robot,robot_model_0', 'ideal', 'non-finite problem data')
+    assert stats[1:7] == [('robot', 'ideal', 'solved')] * 3 + \
+        [('robot_model_0', 'ideal', 'solved')] * 3
+    assert second.ego_ideal.ok and second.other_ideals[0].ok
+    assert np.abs(second.ego.states[:, :2] - first.ego.states[:, :2]).max() < 5e-3

@@ -5,7 +5,8 @@ from legible_nav import dynamics
 from legible_nav.params import AgentCost, Limits, SolverSettings
 from legible_nav.qp import (budget_hessian, convenience, convenience_and_gradient, hessian_times,
                             QPShape, TrajectoryQP)
-from legible_nav.trajopt import AgentOptimizer, straight_line_guess, Trajectory
+from legible_nav.trajopt import (AgentOptimizer, SideBySideIdeals, SolveLog,
+                                 straight_line_guess, Trajectory)
 import numpy as np
 import pytest
 
@@ -166,3 +167,66 @@ def test_pattern_keeps_entries_that_are_zero_at_the_first_linearisation():
                    budget=10.0, budget_lin=lin.states, budget_multiplier=2.0)
     assert sol.status == 'solved'
     assert len(qp.a_perm) == qp.a_entries.count
+
+
+def _ideal_inputs():
+    """Two agents' ideal problems: a robot going +x, a human going -y, one wall each."""
+    x0 = np.array([[0.0, 0.0, 0.0, 0.8], [3.0, 2.0, -np.pi / 2, 1.1]])
+    goals = np.array([[8.0, 1.0, 0.0], [2.5, -6.0, -np.pi / 2]])
+    walls = np.array([[[0.0, 1.0, -3.0]], [[0.0, 1.0, -3.2]]])     # y >= -3 (-3.2)
+    guesses = [straight_line_guess(x, g, N, DT) for x, g in zip(x0, goals)]
+    return x0, goals, walls, guesses
+
+
+def test_side_by_side_qp_gives_each_agent_the_answer_of_its_own_qp():
+    costs = [AgentCost(), AgentCost(markup=1.0, trust_weight=0.5, goal_weights=(5.0, 5.0))]
+    x0, goals, walls, guesses = _ideal_inputs()
+    both = TrajectoryQP(QPShape(N, 0, 1, False, blocks=2), costs, LIMITS, DT, SolverSettings(),
+                        1e4)
+    states, controls, sols = both.solve_blocks(
+        x0, goals, np.stack([g.states for g in guesses]),
+        np.stack([g.controls for g in guesses]), walls)
+    assert states.shape == (2, N + 1, 4) and controls.shape == (2, N, 2)
+    for b in range(2):
+        alone = TrajectoryQP(QPShape(N, 0, 1, False), costs[b], LIMITS, DT, SolverSettings(), 1e4)
+        sol = alone.solve(x0[b], goals[b], guesses[b].states, guesses[b].controls,
+                          np.zeros((0, N + 1, 2)), walls[b])
+        assert sols[b].status == sol.status == 'solved'
+        assert np.abs(sols[b].states[:, :2] - sol.states[:, :2]).max() < 2e-3
+        assert np.array_equal(sols[b].states, states[b])
+        np.testing.assert_array_equal(states[b, 0], x0[b])
+    # the two problems differ (a test of two equal blocks could not tell them apart)
+    assert np.abs(states[0, -1, :2] - states[1, -1, :2]).max() > 1.0
+
+
+def test_side_by_side_blocks_refuse_other_agents_and_budgets():
+    for shape in (QPShape(N, 1, 0, False, blocks=2), QPShape(N, 0, 0, True, blocks=2)):
+        with pytest.raises(ValueError, match='independent problems'):
+            TrajectoryQP(shape, [AgentCost()] * 2, LIMITS, DT, SolverSettings(), 1e4)
+    with pytest.raises(ValueError, match='2 blocks need as many costs'):
+        TrajectoryQP(QPShape(N, 0, 0, False, blocks=2), AgentCost(), LIMITS, DT,
+                     SolverSettings(), 1e4)
+    with pytest.raises(ValueError, match='solve_blocks'):
+        TrajectoryQP(QPShape(N, 0, 0, False, blocks=2), [AgentCost()] * 2, LIMITS, DT,
+                     SolverSettings(), 1e4).solve(*[np.zeros(4)] * 4, np.zeros((0, N + 1, 2)),
+                                                  np.zeros((0, 3)))
+
+
+def test_side_by_side_ideals_match_each_agent_solved_alone_over_the_scp_iterations():
+    costs = [AgentCost(), AgentCost(markup=1.0, trust_weight=0.5, goal_weights=(5.0, 5.0))]
+    x0, goals, walls, guesses = _ideal_inputs()
+    together = SideBySideIdeals(costs, LIMITS, N, DT, SolverSettings(), 1e4)
+    plans = together.solve(['robot', 'human'], x0, goals, walls, guesses, SolveLog())
+    for b in range(2):
+        alone = optimizer(costs[b]).solve_ideal(x0[b], goals[b], walls[b], guesses[b])
+        assert plans[b].ok and alone.ok
+        assert np.abs(plans[b].states[:, :2] - alone.states[:, :2]).max() < 5e-3
+
+
+def test_side_by_side_ideals_give_up_on_bad_data_so_each_agent_is_solved_alone():
+    x0, goals, walls, guesses = _ideal_inputs()
+    guesses[1].states[5, 0] = np.nan
+    log = SolveLog()
+    together = SideBySideIdeals([AgentCost()] * 2, LIMITS, N, DT, SolverSettings(), 1e4)
+    assert together.solve(['robot', 'human'], x0, goals, walls, guesses, log) is None
+    assert [s.status for s in log.stats] == ['non-finite problem data']
