@@ -104,6 +104,51 @@ def linearize_parts(th: np.ndarray, v: np.ndarray, om: np.ndarray, a: np.ndarray
     return out
 
 
+class LinearizationOperator:
+    """
+    Fixed linear combinations of the rows of ``linearize_parts``, evaluated in one product.
+
+    ``mix`` (R, 4) combines (dz, dz/dv, dz/domega, dz/da) at each step. Every part is
+    e^{i theta} times a combination of F_0..F_2 with coefficients 1, v or a, and F_k is the
+    series' power table of omega dt times fixed coefficients, so mix @ parts is
+    e^{i theta} [T, v T, a T] L for one real matrix L (``linearize_mixed``): about half the
+    numpy calls of the parts and a product with mix.
+    """
+
+    def __init__(self, mix: np.ndarray, dt: float) -> None:
+        self.mix = np.asarray(mix, complex)
+        self.dt = dt
+        coef = _dt_cached(dt)[1]
+        series = coef[:, 0::2] + 1j * coef[:, 1::2]          # (POWERS, 3): F_k by power
+        # parts = S0 F + v S1 F + a S2 F, rows (dz, dz/dv, dz/domega, dz/da), F = (F_0..F_2)
+        s0 = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 1, 0]], complex)
+        s1 = np.array([[1, 0, 0], [0, 0, 0], [0, 1j, 0], [0, 0, 0]], complex)
+        s2 = np.array([[0, 1, 0], [0, 0, 0], [0, 0, 1j], [0, 0, 0]], complex)
+        stacked = np.concatenate([series @ s.T @ self.mix.T for s in (s0, s1, s2)])
+        real = np.empty((stacked.shape[0], 2 * stacked.shape[1]))
+        real[:, 0::2] = stacked.real
+        real[:, 1::2] = stacked.imag
+        self.real = real
+
+
+def linearize_mixed(th: np.ndarray, v: np.ndarray, om: np.ndarray, a: np.ndarray,
+                    operator: LinearizationOperator) -> np.ndarray:
+    """
+    Return (mix @ linearize_parts(th, v, om, a, dt)).T, (n, R) complex, for 1-D arrays.
+
+    One product with the operator's matrix where every |omega dt| is in the series' range;
+    the parts themselves (closed-form moments) elsewhere.
+    """
+    phi = om * operator.dt
+    table = np.vander(phi, _POWERS, increasing=True)       # phi^0 .. phi^13
+    if table[:, 2].max(initial=0.0) >= SERIES_PHI * SERIES_PHI:       # phi^2
+        return (operator.mix @ linearize_parts(th, v, om, a, operator.dt)).T
+    big = np.concatenate((table, table * v[:, None], table * a[:, None]), axis=1)
+    out = (big @ operator.real).view(complex)
+    out *= np.exp(1j * th)[:, None]
+    return out
+
+
 _DT_CACHE: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
 

@@ -362,18 +362,20 @@ class TrajectoryQP:
             out[np.broadcast_to(one == count, out.shape)] = dump
             return out
 
-        # Dynamics coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) x block x step x (x row,
-        # y row), in the layout of the complex (4, B N) array of row coefficients.
+        # Dynamics coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) x (x row, y row) of each
+        # block's steps, in the layout of the complex (B N, 4) row coefficients as floats.
         coef = np.full((4, n_steps, 2), count, np.int64)
         coef[0, 1:] = pos[blk['dyn_th']].reshape(n_steps - 1, 2)
         coef[1, 1:] = pos[blk['dyn_v']].reshape(n_steps - 1, 2)
         coef[2] = pos[blk['dyn_th_next']].reshape(n_steps, 2)
         coef[3] = pos[blk['dyn_v_next']].reshape(n_steps, 2)
-        self.pos_dyn = np.ascontiguousarray(in_blocks(coef).transpose(1, 0, 2, 3))
+        self.pos_dyn = np.ascontiguousarray(
+            in_blocks(coef).transpose(0, 2, 1, 3).reshape(n_blocks * n_steps, 8))
         # (theta_t, v_t, theta_{t+1}, v_{t+1}) coefficients from (dz, dz/dv, dz/domega,
         # dz/da): the row is p_{t+1} - p_t - i dz theta_t - dz/dv v_t
         # - dz/domega (theta_{t+1} - theta_t) / dt - dz/da (v_{t+1} - v_t) / dt.
-        # The last four rows give (i dz, dz/dv, dz/domega, dz/da), for the exact plan.
+        # The next four give (i dz, dz/dv, dz/domega, dz/da), for the right-hand side and the
+        # exact plan, the last dz itself: all nine in one product (dynamics.linearize_mixed).
         inv_dt = 1.0 / self.dt
         self.dyn_mix = np.array([[-1j, 0, inv_dt, 0],
                                  [0, -1, 0, inv_dt],
@@ -382,7 +384,9 @@ class TrajectoryQP:
                                  [1j, 0, 0, 0],
                                  [0, 1, 0, 0],
                                  [0, 0, 1, 0],
-                                 [0, 0, 0, 1]], complex)
+                                 [0, 0, 0, 1],
+                                 [1, 0, 0, 0]], complex)
+        self.linearization = dynamics.LinearizationOperator(self.dyn_mix, self.dt)
         if m_oth:                         # one block (checked in __init__)
             self.pos_col = pos[blk['col']].reshape(m_oth, n_steps, 3).copy()
             self.col_coef = np.empty((m_oth, n_steps, 3))
@@ -508,23 +512,21 @@ class TrajectoryQP:
         ax_work, lo, hi, q = self.ax_work, self.lo, self.hi, self.q
         lo2, hi2, q2 = self.lo2, self.hi2, self.q2
         nx = 4 * n_steps
-        dt = self.dt
 
         # Position dynamics rows: p_{t+1} - p_t - (derivatives) . (x_t, u_t) = c_t, with the
         # controls written as heading / speed differences (module docstring).
         lin_flat = lin_states[:, :-1].reshape(-1, 4)        # (B N, 4): a view for one block
         ctl_flat = lin_controls.reshape(-1, 2)
-        parts = dynamics.linearize_parts(lin_flat[:, 2], lin_flat[:, 3], ctl_flat[:, 0],
-                                         ctl_flat[:, 1], dt)
-        # one product gives the row coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}) and the
-        # derivatives (i dz, dz/dv, dz/domega, dz/da) of the position step
-        mixed = self.dyn_mix @ parts
-        coef, deriv = mixed[:4], mixed[4:]
-        ax_work[self.pos_dyn] = coef.view(float).reshape(4, n_blocks, n_steps, 2)
+        # one product gives the row coefficients (theta_t, v_t, theta_{t+1}, v_{t+1}), the
+        # derivatives (i dz, dz/dv, dz/domega, dz/da) of the position step and dz, per step
+        mixed = dynamics.linearize_mixed(lin_flat[:, 2], lin_flat[:, 3], ctl_flat[:, 0],
+                                         ctl_flat[:, 1], self.linearization)
+        coef, deriv = mixed[:, :4], mixed[:, 4:8]
+        ax_work[self.pos_dyn] = coef.view(float)
         # c_t = f - A xbar - B ubar (position part): the displacement minus its first-order
         # terms at the linearisation point
-        lin4 = np.concatenate((lin_flat[:, 2:], ctl_flat), axis=1).T
-        rhs = parts[0] - (deriv * lin4).sum(axis=0)
+        lin4 = np.concatenate((lin_flat[:, 2:], ctl_flat), axis=1)
+        rhs = mixed[:, 8] - (deriv * lin4).sum(axis=1)
         self._lin = (deriv, rhs)         # for _exact_plan
         dyn_rows = rhs.view(float).reshape(n_blocks, 2 * n_steps)
         lo2[:, :2 * n_steps] = dyn_rows
@@ -534,7 +536,7 @@ class TrajectoryQP:
         # (scalar arithmetic: a handful of blocks at most)
         for b, (px0, py0, th0, v0) in enumerate(lin_states[:, 0].tolist()):
             k = b * n_steps
-            first = rhs[k] + complex(px0, py0) - coef[0, k] * th0 - coef[1, k] * v0
+            first = rhs[k] + complex(px0, py0) - coef[k, 0] * th0 - coef[k, 1] * v0
             lo2[b, 0] = hi2[b, 0] = first.real
             lo2[b, 1] = hi2[b, 1] = first.imag
         x0_th_v = x0[:, 2:].tobytes()
@@ -747,17 +749,16 @@ class TrajectoryQP:
                    self.hi2[:, self.r_v:self.r_col], out=v)
         u = np.subtract(th_v[:, 1:], th_v[:, :-1])
         u *= 1.0 / dt
-        clipped_u = np.minimum(np.maximum(u, self.u_min), self.u_max)
-        if (clipped_u != u).any():
+        if (np.abs(u) > self.u_max).any():
             # controls into the box; theta and v their exact integrals again (the speeds
             # move by the accumulated clipping: tolerance-sized)
-            u = clipped_u
+            u = np.minimum(np.maximum(u, self.u_min), self.u_max)
             np.cumsum(u, axis=1, out=th_v[:, 1:])
             th_v[:, 1:] *= dt
             th_v[:, 1:] += x0[:, None, 2:]
         # position step: c_t + (i dz, dz/dv, dz/domega, dz/da) . (theta_t, v_t, u_t)
         lin4 = np.concatenate((th_v[:, :-1], u), axis=2).reshape(-1, 4)
-        step = (deriv * lin4.T).sum(axis=0)
+        step = (deriv * lin4).sum(axis=1)
         step += rhs
         # positions as complex numbers px + i py: a view of the states' first two columns
         pos = states.view(complex)[:, :, 0]

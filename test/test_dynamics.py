@@ -74,3 +74,17 @@ def test_wrap_angle_range():
     a = dynamics.wrap_angle(np.array([-7.0, -np.pi, 0.0, np.pi, 9.0]))
     assert np.all(a >= -np.pi) and np.all(a < np.pi)
     assert np.allclose(np.cos(a), np.cos([-7.0, -np.pi, 0.0, np.pi, 9.0]))
+
+
+@pytest.mark.parametrize('omega_scale', [0.5, 4.0])     # series range only; with large |omega dt|
+def test_mixed_linearisation_equals_the_mixed_parts(omega_scale):
+    rng = np.random.default_rng(3)
+    n = 40
+    th, v = rng.uniform(-4, 4, n), rng.uniform(-0.5, 1.5, n)
+    om, a = rng.uniform(-omega_scale, omega_scale, n), rng.uniform(-1.5, 1.5, n)
+    mix = rng.normal(size=(9, 4)) + 1j * rng.normal(size=(9, 4))
+    op = dynamics.LinearizationOperator(mix, 0.1)
+    expected = (mix @ dynamics.linearize_parts(th, v, om, a, 0.1)).T
+    got = dynamics.linearize_mixed(th, v, om, a, op)
+    assert got.shape == (n, 9)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13 * np.abs(expected).max())

@@ -6,7 +6,7 @@ give the mode and the failed statuses; the next step after the fault plans again
 
 Every fault is real: OSQP itself stopping at a tiny iteration limit, walls that no position
 satisfies, NaN in the data handed to OSQP. The NaN is injected where it would arise, in the
-linearisation (``dynamics.linearize_parts``, which ``qp.TrajectoryQP.solve`` calls each
+linearisation (``dynamics.linearize_mixed``, which ``qp.TrajectoryQP`` calls each
 solve): a regression in the Jacobians, an overflow on extreme iterates, or a NaN carried
 over from an earlier iterate all surface there. Without the guard in ``qp.py`` OSQP takes
 such data, rejects the update ("KKT matrix is not quasidefinite") and keeps a broken
@@ -148,21 +148,21 @@ def test_robot_boxed_in_by_walls_comes_to_rest_inside():
 
 # ------------------------------------------------------------------ NaN in the QP data
 class NaNLinearisation:
-    """dynamics.linearize_parts that returns NaN in the displacement on chosen calls."""
+    """dynamics.linearize_mixed that returns NaN in the displacement on chosen calls."""
 
     def __init__(self, monkeypatch, calls=None):
-        self.real = dynamics.linearize_parts
+        self.real = dynamics.linearize_mixed
         self.calls = calls          # None: every call
         self.count = 0
-        monkeypatch.setattr(dynamics, 'linearize_parts', self)
+        monkeypatch.setattr(dynamics, 'linearize_mixed', self)
 
     def __call__(self, *args, **kwargs):
         self.count += 1
-        parts = self.real(*args, **kwargs)       # rows dz, dz/dv, dz/domega, dz/da
+        mixed = self.real(*args, **kwargs)       # per step: row coefficients, derivatives, dz
         if self.calls is None or self.count in self.calls:
-            parts = parts.copy()
-            parts[0, parts.shape[1] // 2] = complex(math.nan, 0.0)
-        return parts
+            mixed = mixed.copy()
+            mixed[len(mixed) // 2, -1] = complex(math.nan, 0.0)
+        return mixed
 
 
 def test_nan_in_the_linearisation_never_reaches_osqp_and_falls_back(monkeypatch):
@@ -182,7 +182,9 @@ def test_nan_in_the_linearisation_never_reaches_osqp_and_falls_back(monkeypatch)
     assert_within_limits(fresh)
 
 
-@pytest.mark.parametrize('bad_call', [1, 4, 6])     # robot ideal, a human ideal, follower
+# the ideals side by side (first and second SCP iteration), the robot's and the human's
+# first follower solve
+@pytest.mark.parametrize('bad_call', [1, 2, 4, 5])
 def test_one_nan_solve_does_not_poison_the_later_ones(monkeypatch, bad_call):
     planner = Planner(method_preset('ours'))
     planner.plan(head_on_obs())
@@ -192,7 +194,7 @@ def test_one_nan_solve_does_not_poison_the_later_ones(monkeypatch, bad_call):
     statuses = [s.status for s in faulty.diagnostics.qp_stats]
     assert statuses[bad_call - 1] == 'non-finite problem data'
     assert_within_limits(faulty)
-    monkeypatch.setattr(dynamics, 'linearize_parts', nan.real)
+    monkeypatch.setattr(dynamics, 'linearize_mixed', nan.real)
     for _ in range(3):
         after = planner.plan(head_on_obs())
         assert after.diagnostics.mode == 'planning'
