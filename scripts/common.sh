@@ -15,7 +15,8 @@
 #   except that the recorder goes last, so it records everything the others sent;
 #   ln_install_traps: run ln_stop_all on any exit, Ctrl-C or SIGTERM;
 # - ln_start_recorder_and_planner TOPICS METHOD [ARGS...]: the recorder and the lockstep
-#   planner of a simulated run; ln_check_running NAME...: exit 1 when one of them died.
+#   planner of a simulated run; ln_check_running NAME...: exit 1 when one of them died
+#   (ln_find_exited NAME...: which one, in ln_exited).
 
 ln_repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 ln_config="$ln_repo/config"
@@ -133,17 +134,36 @@ ln_start_recorder_and_planner() {
     -p cmd_vel_stamped:=true -p max_planning_ms:=0.0 "$@"
 }
 
+# ln_find_exited NAME...: set ln_exited to the first named node (started by ln_start) that
+# has exited, or to "" while all run. No command substitution: a Ctrl-C that kills such a
+# subshell makes `kill -0 ""` fail, as if the node had exited, and the script then ended
+# with status 0 instead of through its INT trap. A node found gone may have ended by the same
+# Ctrl-C as this script: the pause lets the pending INT trap run first (bash runs a pending
+# trap before the next command).
+ln_find_exited() {
+  local name i
+  ln_exited=""
+  for name in "$@"; do
+    for i in "${!ln_names[@]}"; do
+      if [ "${ln_names[$i]}" = "$name" ] && ! kill -0 "${ln_pids[$i]}" 2>/dev/null; then
+        sleep 0.5
+        ln_exited="$name"
+        return 0
+      fi
+    done
+  done
+  return 0
+}
+
 # ln_check_running NAME...: when a node started by ln_start has exited, say so with the
 # end of its log and exit 1.
 ln_check_running() {
-  local name
-  for name in "$@"; do
-    if ! kill -0 "$(ln_pid_of "$name")" 2>/dev/null; then
-      ln_log "$name exited early; see $out/logs/$name.log"
-      tail -n 20 "$out/logs/$name.log" >&2
-      exit 1
-    fi
-  done
+  ln_find_exited "$@"
+  if [ -n "$ln_exited" ]; then
+    ln_log "$ln_exited exited early; see $out/logs/$ln_exited.log"
+    tail -n 20 "$out/logs/$ln_exited.log" >&2
+    exit 1
+  fi
 }
 
 ln_pid_of() {

@@ -55,13 +55,12 @@ ln_log "running; Ctrl-C to stop. Bag: $bag"
 # Until Ctrl-C / SIGTERM (the traps stop everything), or until a node exits by itself
 # (the viewer window closed, or a node failed).
 while :; do
-  for name in recorder planner simulator viewer; do
-    if ! kill -0 "$(ln_pid_of "$name")" 2>/dev/null; then
-      ln_log "$name exited; stopping the others (log: $out/logs/$name.log)"
-      ln_stop_all
-      [ -f "$bag/metadata.yaml" ] && echo "bag: $bag"
-      exit 0
-    fi
-  done
+  ln_find_exited recorder planner simulator viewer
+  if [ -n "$ln_exited" ]; then
+    ln_log "$ln_exited exited; stopping the others (log: $out/logs/$ln_exited.log)"
+    ln_stop_all
+    [ -f "$bag/metadata.yaml" ] && echo "bag: $bag"
+    exit 0
+  fi
   sleep 0.2
 done

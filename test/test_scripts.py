@@ -104,7 +104,10 @@ def test_hitl_script_stops_every_node_on_ctrl_c_and_leaves_a_closed_bag(ros_env,
             if script.poll() is None:
                 os.killpg(script.pid, signal.SIGKILL)
     stderr = log.read_text()
-    assert status == 130, stderr
+    # the nodes' logs too: a node ending on its own looks like this from the script's side
+    logs = ''.join(f'\n--- {p.name}:\n' + p.read_text()[-2000:]
+                   for p in sorted((out / 'logs').glob('*.log')))
+    assert status == 130, stderr + logs
     assert (out / 'bag' / 'metadata.yaml').exists(), stderr
     assert f'closed bag: {out / "bag"}' in stderr
     assert 'exited with status' not in stderr and 'ignored SIGINT' not in stderr
