@@ -135,11 +135,9 @@ ln_start_recorder_and_planner() {
 }
 
 # ln_find_exited NAME...: set ln_exited to the first named node (started by ln_start) that
-# has exited, or to "" while all run. No command substitution: a Ctrl-C that kills such a
-# subshell makes `kill -0 ""` fail, as if the node had exited, and the script then ended
-# with status 0 instead of through its INT trap. A node found gone may have ended by the same
-# Ctrl-C as this script: the pause lets the pending INT trap run first (bash runs a pending
-# trap before the next command).
+# has exited, or to "" while all run (no subshell per poll). A node found gone may have ended
+# by the same Ctrl-C as this script: the pause lets that Ctrl-C reach the INT trap first, so
+# the script still ends with 130.
 ln_find_exited() {
   local name i
   ln_exited=""

@@ -81,14 +81,22 @@ def test_run_episode_script_prints_the_episode_metrics_as_its_last_line(ros_env,
     assert not any(_alive(pid) for pid in children.values())
 
 
+# Run a command with SIGINT at its default, as from a terminal. Started from a shell without
+# job control (`cmd &`), the test run has SIGINT ignored, the children inherit that, and a
+# non-interactive bash cannot trap a signal ignored on entry (no Ctrl-C could reach it then).
+_DEFAULT_SIGINT = [sys.executable, '-c', 'import os, signal, sys; '
+                   'signal.signal(signal.SIGINT, signal.SIG_DFL); '
+                   'os.execvp(sys.argv[1], sys.argv[1:])']
+
+
 @pytest.mark.ros
 def test_hitl_script_stops_every_node_on_ctrl_c_and_leaves_a_closed_bag(ros_env, tmp_path):
     out = tmp_path / 'hitl'
     log = tmp_path / 'hitl.err'
     with log.open('w') as err:
-        script = subprocess.Popen(['bash', str(REPO / 'scripts' / 'hitl.sh'), '--out',
-                                   str(out)], stdout=subprocess.PIPE, stderr=err, text=True,
-                                  env=_script_env(ros_env), cwd=tmp_path,
+        script = subprocess.Popen([*_DEFAULT_SIGINT, 'bash', str(REPO / 'scripts' / 'hitl.sh'),
+                                   '--out', str(out)], stdout=subprocess.PIPE, stderr=err,
+                                  text=True, env=_script_env(ros_env), cwd=tmp_path,
                                   start_new_session=True)
         try:
             deadline = time.monotonic() + 60
