@@ -60,6 +60,10 @@ class IBRSolver:
     def _side_by_side_ideals(self) -> SideBySideIdeals | None:
         """Return the solver of all agents' ideal problems at once (None: one at a time)."""
         p = self.params
+        if min(p.ego.trust_weight, p.other.trust_weight) <= 0.0:
+            # Without a trust region (OC, vIBR) the QPs are badly conditioned for ADMM, and
+            # the joint stopping test made OC's outlier runs worse (docs/deviations.md #40).
+            return None
         return SideBySideIdeals([p.ego, p.other], p.limits, p.horizon, p.dt, p.solver,
                                 p.wall_slack_weight)
 

@@ -210,3 +210,13 @@ def test_a_failed_side_by_side_solve_leaves_each_ideal_to_its_own_qp():
         [('robot_model_0', 'ideal', 'solved')] * 3
     assert second.ego_ideal.ok and second.other_ideals[0].ok
     assert np.abs(second.ego.states[:, :2] - first.ego.states[:, :2]).max() < 5e-3
+
+
+@pytest.mark.parametrize('method, side_by_side', [('ours', True), ('oc', False), ('vibr', False)])
+def test_ideals_go_side_by_side_only_with_a_trust_region(method, side_by_side):
+    planner = Planner(method_preset(method))
+    assert (planner.ibr.ideals is not None) == side_by_side
+    stats = planner.plan(head_on_obs()).diagnostics.qp_stats
+    kinds = [s.agent for s in stats if s.kind == 'ideal']
+    assert kinds == (['robot,robot_model_0'] * 3 if side_by_side
+                     else ['robot'] * 3 + ['robot_model_0'] * 3)
