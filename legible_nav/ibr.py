@@ -64,6 +64,8 @@ class IBRSolver:
             # Without a trust region (OC, vIBR) the QPs are badly conditioned for ADMM, and
             # the joint stopping test made OC's outlier runs worse (docs/deviations.md #40).
             return None
+        if p.ego.ideal_iterations != p.other.ideal_iterations:
+            return None         # one QP per SCP iteration needs one number of iterations
         return SideBySideIdeals([p.ego, p.other], p.limits, p.horizon, p.dt, p.solver,
                                 p.wall_slack_weight)
 
@@ -109,8 +111,7 @@ class IBRSolver:
         guesses = [straight_line_guess(other_states[i], other_goals[i], n_steps, dt, omega_max)
                    for i in range(n_h)]
         together = None
-        if n_h and self.ideals is not None and self.ideals.iterations(1 + n_h) is not None \
-                and fits(self._ideals_s, self._ego_follower_s):
+        if n_h and self.ideals is not None and fits(self._ideals_s, self._ego_follower_s):
             # All ideal problems side by side (one QP per SCP iteration); should one fail,
             # each is solved alone below.
             tic = time.perf_counter()

@@ -67,6 +67,17 @@ def _largest(values: np.ndarray) -> float:
     return max(float(values.max()), 0.0) if values.size else 0.0
 
 
+def _record(log: SolveLog | None, agent: str, kind: str, sol: QPSolution) -> None:
+    """Add one OSQP solve to the log (if any)."""
+    if log is not None:
+        log.stats.append(QPStat(agent, kind, sol.status, sol.iterations, sol.solve_ms))
+
+
+def _ideal_plan(sol: QPSolution) -> Trajectory:
+    """Return the iterate of a solved ideal QP: its plan, with its largest wall slack."""
+    return Trajectory(sol.states, sol.controls, max_slack=_largest(sol.wall_slack))
+
+
 def goal_heading_near(goal: np.ndarray, x0: np.ndarray) -> np.ndarray:
     """
     [gx, gy, heading] with the heading unwrapped to lie within pi of x0's heading.
@@ -140,8 +151,13 @@ class SideBySideIdeals:
 
     def __init__(self, costs: Sequence[AgentCost], limits: Limits, horizon: int, dt: float,
                  settings: SolverSettings, wall_slack_weight: float) -> None:
-        """``costs``: the cost of each block, the first agent's first; later ones repeat."""
+        """``costs``: the first agent's cost, then the cost of every later agent."""
         self.costs = list(costs)
+        counts = {c.ideal_iterations for c in self.costs}
+        if len(counts) != 1:
+            raise ValueError(f'ideal problems side by side take one number of SCP iterations, '
+                             f'got {sorted(counts)}')
+        self.iterations = counts.pop()
         self.limits = limits
         self.horizon = horizon
         self.dt = dt
@@ -153,48 +169,34 @@ class SideBySideIdeals:
         """Drop warm starts (new episode)."""
         self._qps.clear()
 
-    def iterations(self, n_agents: int) -> int | None:
-        """SCP iterations for the first ``n_agents`` costs, None where they differ."""
-        counts = {c.ideal_iterations for c in self._costs(n_agents)}
-        return counts.pop() if len(counts) == 1 else None
-
-    def _costs(self, n_agents: int) -> list[AgentCost]:
-        return self.costs[:1] + [self.costs[-1]] * (n_agents - 1) if n_agents > 1 \
-            else self.costs[:1]
-
     def solve(self, names: Sequence[str], x0: np.ndarray, goals: np.ndarray,
               walls: np.ndarray, inits: Sequence[Trajectory], log: SolveLog | None = None
               ) -> list[Trajectory] | None:
         """
-        Every agent's ideal plan by ``iterations`` SCP iterations from ``inits``.
+        Every agent's ideal plan by ``self.iterations`` SCP iterations from ``inits``.
 
         x0 (B, 4), goals (B, 3), walls (B, W, 3): one row per agent, in ``names`` order
         (B >= 2). None when a QP fails: the caller then solves each problem alone, so one
         agent's failure does not decide the others' plans.
         """
         n_agents = len(inits)
-        iterations = self.iterations(n_agents)
-        assert iterations is not None
         key = (n_agents, walls.shape[1])
         qp = self._qps.get(key)
         if qp is None:
+            costs = self.costs[:1] + [self.costs[-1]] * (n_agents - 1)
             qp = TrajectoryQP(QPShape(self.horizon, 0, walls.shape[1], False, n_agents),
-                              self._costs(n_agents), self.limits, self.dt, self.settings,
+                              costs, self.limits, self.dt, self.settings,
                               self.wall_slack_weight)
             self._qps[key] = qp
         states = np.stack([t.states for t in inits])
         controls = np.stack([t.controls for t in inits])
         label = ','.join(names)
-        for _ in range(iterations):
+        for _ in range(self.iterations):
             states, controls, sols = qp.solve_blocks(x0, goals, states, controls, walls)
-            if log is not None:
-                first = sols[0]
-                log.stats.append(QPStat(label, 'ideal', first.status, first.iterations,
-                                        first.solve_ms))
+            _record(log, label, 'ideal', sols[0])    # (status and counts are the QP's)
             if sols[0].status not in OK_STATUSES:
                 return None
-        return [Trajectory(sol.states, sol.controls, max_slack=_largest(sol.wall_slack))
-                for sol in sols]
+        return [_ideal_plan(sol) for sol in sols]
 
 
 class SCPAgent:
@@ -284,17 +286,14 @@ class AgentOptimizer(SCPAgent):
         return qp
 
     def _log(self, log: SolveLog | None, kind: str, sol: QPSolution) -> None:
-        if log is not None:
-            log.stats.append(QPStat(self.name, kind, sol.status, sol.iterations, sol.solve_ms))
+        _record(log, self.name, kind, sol)
 
     def _ideal_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                          lin: Trajectory, log: SolveLog | None) -> Trajectory | None:
         qp = self._qp('ideal', 0, len(walls), False)
         sol = qp.solve(x0, goal, lin.states, lin.controls, self._no_others, walls)
         self._log(log, 'ideal', sol)
-        if sol.status not in OK_STATUSES:
-            return None
-        return Trajectory(sol.states, sol.controls, max_slack=_largest(sol.wall_slack))
+        return _ideal_plan(sol) if sol.status in OK_STATUSES else None
 
     def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                             others: np.ndarray, lin: Trajectory, budget: float | None,

@@ -13,7 +13,7 @@ from legible_nav.params import (AgentCost, human_preset, Limits, method_preset, 
                                 with_overrides)
 from legible_nav.planner import InvalidObservation, Planner
 from legible_nav.qp import convenience
-from legible_nav.trajopt import AgentOptimizer, straight_line_guess
+from legible_nav.trajopt import AgentOptimizer, SideBySideIdeals, straight_line_guess
 import numpy as np
 import pytest
 
@@ -220,3 +220,13 @@ def test_ideals_go_side_by_side_only_with_a_trust_region(method, side_by_side):
     kinds = [s.agent for s in stats if s.kind == 'ideal']
     assert kinds == (['robot,robot_model_0'] * 3 if side_by_side
                      else ['robot'] * 3 + ['robot_model_0'] * 3)
+
+
+def test_ideals_with_different_scp_iterations_are_solved_one_agent_at_a_time():
+    params = with_overrides(method_preset('ours'), {'other.ideal_iterations': 2})
+    planner = Planner(params)
+    assert planner.ibr.ideals is None
+    stats = planner.plan(head_on_obs()).diagnostics.qp_stats
+    assert [s.agent for s in stats if s.kind == 'ideal'] == ['robot'] * 3 + ['robot_model_0'] * 2
+    with pytest.raises(ValueError, match='one number of SCP iterations'):
+        SideBySideIdeals([params.ego, params.other], LIM, N, DT, SolverSettings(), 1e4)
