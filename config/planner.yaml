@@ -22,7 +22,7 @@ planner:
     # A real-time deadline per planning step (ms); 0 = none. Lockstep runs use 0.0, since
     # a deadline makes the result depend on the CPU.
     max_planning_ms: 80.0
-    # Overrides of the method preset (legible_nav/params.py). Unset, each takes the value
+    # Overrides of the method preset (legible_nav/core/params.py). Unset, each takes the value
     # of the preset chosen by `method`; the values below are those of `ours`. Uncomment to
     # override (for any method).
     # dt: 0.1                       # planner time step (s), (0, 1]

@@ -18,9 +18,9 @@ from legible_nav import __version__
 
 # command -> module providing add_arguments(parser) and run(args) -> int
 EXTERNAL_COMMANDS = {
-    'bench': ('legible_nav.benchmark', 'planning-time benchmark (ours vs reference)'),
-    'experiment': ('legible_nav.experiments', "the paper's batch experiments"),
-    'bag-metrics': ('legible_nav.bag_analysis', 'metrics and a plot from a recorded bag'),
+    'bench': ('legible_nav.evaluation.benchmark', 'planning-time benchmark (ours vs reference)'),
+    'experiment': ('legible_nav.evaluation.experiments', "the paper's batch experiments"),
+    'bag-metrics': ('legible_nav.recording.bag_metrics', 'metrics and a plot from a recorded bag'),
 }
 
 
@@ -37,8 +37,8 @@ def json_ready(value: Any) -> Any:
 
 def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `episode`."""
-    from legible_nav.humans import HUMAN_MODELS
-    from legible_nav.policies import ROBOT_METHODS
+    from legible_nav.sim.humans import HUMAN_MODELS
+    from legible_nav.sim.policies import ROBOT_METHODS
     parser.add_argument('--method', default='ours', choices=ROBOT_METHODS)
     parser.add_argument('--human', default='ibr', choices=HUMAN_MODELS,
                         help='model of every simulated human')
@@ -68,10 +68,10 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
 
 def run_episode_command(args: argparse.Namespace) -> int:
     """Simulate one episode in process and print its metrics."""
-    from legible_nav.metrics import episode_metrics
-    from legible_nav.policies import make_robot_policy
-    from legible_nav.scenarios import load_scenario_file, parse_scenario
-    from legible_nav.simulation import run_episode
+    from legible_nav.evaluation.metrics import episode_metrics
+    from legible_nav.sim.policies import make_robot_policy
+    from legible_nav.sim.scenarios import load_scenario_file, parse_scenario
+    from legible_nav.sim.world import run_episode
 
     scenario = (load_scenario_file(args.scenario_file) if args.scenario_file
                 else parse_scenario(args.scenario))
@@ -80,7 +80,7 @@ def run_episode_command(args: argparse.Namespace) -> int:
                          noise=args.noise)
     metrics = json_ready(episode_metrics(result))
     if args.plot:
-        from legible_nav.plotting import plot_episode
+        from legible_nav.evaluation.plotting import plot_episode
         metrics['plot'] = str(plot_episode(result, args.plot))
     if args.json:
         print(json.dumps(metrics))
@@ -141,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     ep.set_defaults(handler=run_episode_command)
     bag = sub.add_parser('bag', help='rosbag2 directories: info BAG, recover BAG [-o OUT]',
                          add_help=False)
-    bag.set_defaults(handler=None)     # main() hands `bag ...` to legible_nav.bags
+    bag.set_defaults(handler=None)     # main() hands `bag ...` to legible_nav.recording.rosbag
     hj = sub.add_parser('hj-build', help='build and cache the HJ value table')
     add_hj_build_arguments(hj)
     hj.set_defaults(handler=run_hj_build)
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ['bag']:
-        from legible_nav.bags import main as bag_main
+        from legible_nav.recording.rosbag import main as bag_main
         return int(bag_main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:

@@ -35,7 +35,7 @@ case "$scenario" in
 esac
 agents="$("$ln_py" - "$scenario" <<'EOF'
 import sys
-from legible_nav.scenarios import parse_scenario
+from legible_nav.sim.scenarios import parse_scenario
 try:
     s = parse_scenario(sys.argv[1])
 except ValueError as err:

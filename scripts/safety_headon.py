@@ -20,10 +20,10 @@ import multiprocessing
 from pathlib import Path
 import time
 
-from legible_nav.metrics import episode_metrics
-from legible_nav.policies import make_robot_policy
-from legible_nav.scenarios import head_on, HEAD_ON_RUNS
-from legible_nav.simulation import run_episode
+from legible_nav.evaluation.metrics import episode_metrics
+from legible_nav.sim.policies import make_robot_policy
+from legible_nav.sim.scenarios import head_on, HEAD_ON_RUNS
+from legible_nav.sim.world import run_episode
 import numpy as np
 
 

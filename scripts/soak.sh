@@ -43,7 +43,7 @@ mapfile -t simulator < <(ln_node_command simulator)
 
 ln_start_recorder_and_planner "$topics" "$method"
 { echo "recorder $(ln_pid_of recorder)"; echo "planner $(ln_pid_of planner)"; } >"$pidfile"
-"$ln_py" -m legible_nav.soak sample "$pidfile" "$out/rss.csv" \
+"$ln_py" -m legible_nav.recording.soak sample "$pidfile" "$out/rss.csv" \
   --interval "${LN_SOAK_SAMPLE_S:-3}" &
 sampler=$!
 
@@ -79,6 +79,6 @@ if [ ! -f "$bag/metadata.yaml" ]; then
   ln_log "the bag $bag was not closed; see $out/logs/recorder.log"
   exit 1
 fi
-"$ln_py" -m legible_nav.soak report "$out/rss.csv" "$bag" --episodes "$out/episodes.jsonl" \
+"$ln_py" -m legible_nav.recording.soak report "$out/rss.csv" "$bag" --episodes "$out/episodes.jsonl" \
   | tee "$out/soak.json"
 echo "report: $out/soak.json"

@@ -1,5 +1,5 @@
 """
-legible_nav.bags: rosbag2 directories written, read back independently, recovered.
+legible_nav.recording.rosbag: rosbag2 directories written, read back independently, recovered.
 
 The independent check reads our MCAP files with ``mcap`` + ``mcap_ros2.decoder`` only (no
 rosbags, no rclpy); reading is also checked on sqlite3 bags (the other rosbag2 storage) and
@@ -12,7 +12,7 @@ from pathlib import Path
 import shutil
 import time
 
-from legible_nav import bags
+from legible_nav.recording import rosbag as bags
 import pytest
 from ros_harness import mcap_messages
 import yaml

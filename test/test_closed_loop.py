@@ -1,10 +1,10 @@
 """Closed-loop head-on episodes in process: the paper's qualitative claims hold."""
 
-from legible_nav import dynamics
-from legible_nav.metrics import episode_metrics, intent_reveal_time
-from legible_nav.policies import make_robot_policy
-from legible_nav.scenarios import AgentSpec, head_on, Scenario
-from legible_nav.simulation import run_episode
+from legible_nav.core import dynamics
+from legible_nav.evaluation.metrics import episode_metrics, intent_reveal_time
+from legible_nav.sim.policies import make_robot_policy
+from legible_nav.sim.scenarios import AgentSpec, head_on, Scenario
+from legible_nav.sim.world import run_episode
 import numpy as np
 import pytest
 

@@ -1,5 +1,5 @@
 """
-Messages <-> arrays (legible_nav.nodes.conversions, legible_nav.planar), without DDS.
+Messages <-> arrays (legible_nav.nodes.conversions, legible_nav.core.planar), without DDS.
 
 The exactness tests pin down why a lockstep ROS run can equal the in-process episode: every
 state crosses the wire unchanged, and the simulator turns cmd_vel back into the control the
@@ -9,10 +9,10 @@ in-process episode applies.
 import dataclasses
 import math
 
-from legible_nav import planar
-from legible_nav.policies import make_robot_policy
-from legible_nav.scenarios import head_on
-from legible_nav.simulation import run_episode, World
+from legible_nav.core import planar
+from legible_nav.sim.policies import make_robot_policy
+from legible_nav.sim.scenarios import head_on
+from legible_nav.sim.world import run_episode, World
 import numpy as np
 import pytest
 

@@ -1,6 +1,6 @@
 """The exact ZOH unicycle step and its Jacobians."""
 
-from legible_nav import dynamics
+from legible_nav.core import dynamics
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp

@@ -11,7 +11,7 @@ runs the IBR human's median PI is the same under Ours and under our fixed, speed
 (docs/results.md explains why); on these runs it is 4.8 vs 8.3 rad.
 """
 
-from legible_nav import experiments
+from legible_nav.evaluation import experiments
 import numpy as np
 import pytest
 

@@ -16,10 +16,10 @@ planner for good.
 
 import math
 
-from legible_nav import dynamics
-from legible_nav.interfaces import Observation, Wall
-from legible_nav.params import Limits, method_preset, with_overrides
-from legible_nav.planner import Planner
+from legible_nav.core import dynamics
+from legible_nav.core.types import Observation, Wall
+from legible_nav.core.params import Limits, method_preset, with_overrides
+from legible_nav.core.planner import Planner
 import numpy as np
 import pytest
 

@@ -2,11 +2,11 @@
 
 import math
 
-from legible_nav import dynamics
+from legible_nav.core import dynamics
 from legible_nav.baselines import hj
-from legible_nav.interfaces import Observation
-from legible_nav.params import method_preset
-from legible_nav.planner import Planner
+from legible_nav.core.types import Observation
+from legible_nav.core.params import method_preset
+from legible_nav.core.planner import Planner
 import numpy as np
 import pytest
 

@@ -7,7 +7,7 @@ simulator, and every expected value is worked out by hand in the test.
 
 import math
 
-from legible_nav import metrics
+from legible_nav.evaluation import metrics
 import numpy as np
 import pytest
 

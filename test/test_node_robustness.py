@@ -324,7 +324,7 @@ def test_a_burst_of_a_thousand_messages_per_input_leaves_planning_time_in_its_p9
 
 
 def test_rss_growth_compares_minute_one_with_the_end_and_episodes_by_peak():
-    from legible_nav.soak import rss_growth
+    from legible_nav.recording.soak import rss_growth
     rows = [{'time_s': t, 'name': name, 'pid': pid, 'rss_kb': kb} for t, name, pid, kb in [
         ('0', 'planner', '5', '1000'), ('61', 'planner', '5', '90000'),
         ('300', 'planner', '5', '92048'),

@@ -7,13 +7,13 @@ awkward input.
 
 import math
 
-from legible_nav import dynamics
-from legible_nav.interfaces import Observation, Wall
-from legible_nav.params import (AgentCost, human_preset, Limits, method_preset, SolverSettings,
+from legible_nav.core import dynamics
+from legible_nav.core.types import Observation, Wall
+from legible_nav.core.params import (AgentCost, human_preset, Limits, method_preset, SolverSettings,
                                 with_overrides)
-from legible_nav.planner import InvalidObservation, Planner
-from legible_nav.qp import convenience
-from legible_nav.trajopt import AgentOptimizer, SideBySideIdeals, straight_line_guess
+from legible_nav.core.planner import InvalidObservation, Planner
+from legible_nav.core.qp import convenience
+from legible_nav.core.scp import AgentOptimizer, SideBySideIdeals, straight_line_guess
 import numpy as np
 import pytest
 

@@ -1,11 +1,11 @@
 """The follower QP against the exact convex QCQP, and the properties of returned plans."""
 
 import cvxpy as cp
-from legible_nav import dynamics
-from legible_nav.params import AgentCost, Limits, SolverSettings
-from legible_nav.qp import (budget_hessian, convenience, convenience_and_gradient, hessian_times,
+from legible_nav.core import dynamics
+from legible_nav.core.params import AgentCost, Limits, SolverSettings
+from legible_nav.core.qp import (budget_hessian, convenience, convenience_and_gradient, hessian_times,
                             QPShape, TrajectoryQP)
-from legible_nav.trajopt import (AgentOptimizer, SideBySideIdeals, SolveLog,
+from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
                                  straight_line_guess, Trajectory)
 import numpy as np
 import pytest

@@ -13,7 +13,7 @@ import re
 import signal
 import time
 
-from legible_nav import bags
+from legible_nav.recording import rosbag as bags
 import pytest
 from ros_harness import mcap_messages, param_args
 import yaml

@@ -14,7 +14,7 @@ from pathlib import Path
 import signal
 import time
 
-from legible_nav import bags
+from legible_nav.recording import rosbag as bags
 import pytest
 from ros_harness import mcap_messages
 import yaml

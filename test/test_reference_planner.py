@@ -5,12 +5,12 @@ from pathlib import Path
 import subprocess
 import sys
 
-from legible_nav.benchmark import record_episode
-from legible_nav.interfaces import Observation
-from legible_nav.planner import Planner
-from legible_nav.qp import convenience
-from legible_nav.reference_planner import ReferencePlanner
-from legible_nav.scenarios import head_on
+from legible_nav.evaluation.benchmark import record_episode
+from legible_nav.core.types import Observation
+from legible_nav.core.planner import Planner
+from legible_nav.core.qp import convenience
+from legible_nav.evaluation.reference_planner import ReferencePlanner
+from legible_nav.sim.scenarios import head_on
 import numpy as np
 import pytest
 
@@ -71,10 +71,10 @@ def test_reference_keeps_the_budget_exactly_as_a_quadratic_constraint(head_on_st
 
 def _ibr_inputs(planner, obs):
     """Return what Planner.plan hands IBR for obs (in the robot-centred frame)."""
-    from legible_nav.safety import constant_velocity_positions
-    from legible_nav.qp import wall_rows
-    from legible_nav.safety import PlanningFrame
-    from legible_nav.trajopt import goal_heading_near
+    from legible_nav.core.safety import constant_velocity_positions
+    from legible_nav.core.qp import wall_rows
+    from legible_nav.core.safety import PlanningFrame
+    from legible_nav.core.scp import goal_heading_near
     local = PlanningFrame(obs).local()
     p = planner.params
     x0 = local.robot_state
@@ -87,7 +87,7 @@ def _ibr_inputs(planner, obs):
 
 
 def test_importing_the_reference_planner_does_not_import_cvxpy():
-    code = ('import sys, legible_nav.reference_planner, legible_nav.benchmark; '
+    code = ('import sys, legible_nav.evaluation.reference_planner, legible_nav.evaluation.benchmark; '
             'print("cvxpy" in sys.modules)')
     out = subprocess.run([sys.executable, '-c', code], cwd=REPO_ROOT, capture_output=True,
                          text=True, timeout=60, check=True)

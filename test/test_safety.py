@@ -1,5 +1,5 @@
 """
-The safety layer beyond the paper (legible_nav/safety.py).
+The safety layer beyond the paper (legible_nav/core/safety.py).
 
 Off by default; re-solves the robot's plan when it comes too close to a constant-velocity
 human; keeps >= 0.9 m from the unaware human (who never avoids) on the hardest head-on runs;
@@ -8,17 +8,17 @@ leaves the episodes against the cooperative human untouched.
 
 import math
 
-from legible_nav import dynamics
-from legible_nav.interfaces import Observation
-from legible_nav.metrics import episode_metrics
-from legible_nav.params import method_preset, SafetyParams, with_overrides
-from legible_nav.planner import Planner
-from legible_nav.policies import make_robot_policy
-from legible_nav.safety import (braking_controls, clearance, constant_velocity_positions,
+from legible_nav.core import dynamics
+from legible_nav.core.types import Observation
+from legible_nav.evaluation.metrics import episode_metrics
+from legible_nav.core.params import method_preset, SafetyParams, with_overrides
+from legible_nav.core.planner import Planner
+from legible_nav.sim.policies import make_robot_policy
+from legible_nav.core.safety import (braking_controls, clearance, constant_velocity_positions,
                                 nearer_far_agents, SafetyLayer)
-from legible_nav.scenarios import head_on
-from legible_nav.simulation import run_episode
-from legible_nav.trajopt import Trajectory
+from legible_nav.sim.scenarios import head_on
+from legible_nav.sim.world import run_episode
+from legible_nav.core.scp import Trajectory
 import numpy as np
 import pytest
 

@@ -3,7 +3,7 @@
 import math
 from pathlib import Path
 
-from legible_nav.scenarios import (head_on, HEAD_ON_RUNS, head_on_set, load_scenario_file,
+from legible_nav.sim.scenarios import (head_on, HEAD_ON_RUNS, head_on_set, load_scenario_file,
                                    parse_scenario, reference_head_on_states, scenario_from_dict)
 import numpy as np
 import pytest

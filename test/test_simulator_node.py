@@ -76,10 +76,10 @@ def test_teleop_human_follows_the_last_twist_it_was_sent(start_node, ros_node):
 
 def test_lockstep_steps_once_per_matching_stamped_command(start_node, ros_node, tmp_path):
     from geometry_msgs.msg import TwistStamped
-    from legible_nav.metrics import episode_metrics
+    from legible_nav.evaluation.metrics import episode_metrics
     from legible_nav.nodes import conversions as conv
-    from legible_nav.scenarios import AgentSpec, parse_scenario
-    from legible_nav.simulation import World
+    from legible_nav.sim.scenarios import AgentSpec, parse_scenario
+    from legible_nav.sim.world import World
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String

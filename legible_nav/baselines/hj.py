@@ -80,11 +80,11 @@ import os
 from pathlib import Path
 import time
 
-from legible_nav import dynamics
+from legible_nav.core import dynamics
 from legible_nav.baselines.sfm import constant_velocity_states
-from legible_nav.interfaces import Observation, PlanResult, QPStat
-from legible_nav.params import _check, method_preset, PlannerParams
-from legible_nav.planner import Planner, validate_observation
+from legible_nav.core.types import Observation, PlanResult, QPStat
+from legible_nav.core.params import _check, method_preset, PlannerParams
+from legible_nav.core.planner import Planner, validate_observation
 import numpy as np
 import osqp
 import scipy.sparse as sp

@@ -52,10 +52,10 @@ from dataclasses import dataclass, field
 import math
 import time
 
-from legible_nav import dynamics
-from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult, Wall
-from legible_nav.params import _check, Limits
-from legible_nav.planner import validate_observation
+from legible_nav.core import dynamics
+from legible_nav.core.types import Observation, PlanDiagnostics, PlanResult, Wall
+from legible_nav.core.params import _check, Limits
+from legible_nav.core.planner import validate_observation
 import numpy as np
 
 

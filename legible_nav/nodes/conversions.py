@@ -19,7 +19,7 @@ from typing import Any, Iterable, Sequence
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
-from legible_nav import planar
+from legible_nav.core import planar
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from std_msgs.msg import ColorRGBA, Header
@@ -74,7 +74,7 @@ def yaw_to_quaternion(yaw: float) -> Quaternion:
     """
     Encode a rotation by yaw about z that quaternion_to_yaw decodes to exactly yaw.
 
-    See ``legible_nav.planar.yaw_to_zw``: a lockstep ROS run repeats the in-process episode
+    See ``legible_nav.core.planar.yaw_to_zw``: a lockstep ROS run repeats the in-process episode
     only if every heading crosses the wire unchanged.
     """
     z, w = planar.yaw_to_zw(yaw)

@@ -25,12 +25,12 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from legible_nav.interfaces import Observation, PlanResult
+from legible_nav.core.types import Observation, PlanResult
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.node_tools import check_range, declare, quiet_after_shutdown, Throttle
-from legible_nav.params import AgentCost, method_preset, PlannerParams
-from legible_nav.planner import braking_control, inferred_goal
-from legible_nav.policies import make_robot_policy, ROBOT_METHODS
+from legible_nav.core.params import AgentCost, method_preset, PlannerParams
+from legible_nav.core.planner import braking_control, inferred_goal
+from legible_nav.sim.policies import make_robot_policy, ROBOT_METHODS
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -159,7 +159,7 @@ def declare_core_parameters(node: Node, preset: PlannerParams) -> PlannerParams:
     def declare_field(prefix: str, section: str, f: dataclasses.Field, default: Any) -> Any:
         name = f.name
         low, high, text = SECTION_RANGES.get(section, {}).get(
-            name, (None, None, f'{prefix}{name} (see legible_nav.params)'))
+            name, (None, None, f'{prefix}{name} (see legible_nav.core.params)'))
         if name == 'budget' and default is None:
             default = -1.0
         if isinstance(default, tuple):
@@ -331,7 +331,7 @@ class PlannerNode(Node):
                              'simulator matches each command to its state by the stamp')
         self.walls: tuple = ()
         if self.walls_file:
-            from legible_nav.scenarios import load_scenario_file
+            from legible_nav.sim.scenarios import load_scenario_file
             try:
                 self.walls = load_scenario_file(self.walls_file).walls
             except ValueError as err:
@@ -341,7 +341,7 @@ class PlannerNode(Node):
                 'lockstep with max_planning_ms > 0: the deadline depends on the CPU, so runs '
                 'are not exactly reproducible (set max_planning_ms: 0.0)')
         if self.method in ('ours', 'oc', 'vibr'):
-            from legible_nav.planner import Planner
+            from legible_nav.core.planner import Planner
             self.policy = Planner(self.core_params, name='robot')
         else:
             self.get_logger().info(f'method {self.method}: the IBR parameters do not apply')
@@ -384,7 +384,7 @@ class PlannerNode(Node):
             self.core_params = new_core
             self.agent_radius = 0.5 * new_core.ego.collision_radius
             if self.method in ('ours', 'oc', 'vibr'):
-                from legible_nav.planner import Planner
+                from legible_nav.core.planner import Planner
                 self.policy = Planner(new_core, name='robot')
         changed = ', '.join(f'{p.name} = {p.value!r}' for p in params)
         self.get_logger().info(f'parameters set: {changed}')

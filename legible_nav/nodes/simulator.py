@@ -1,7 +1,7 @@
 """
 ROS 2 node ``simulator``: every agent integrated with the exact DEU model.
 
-The node drives ``legible_nav.simulation.World``, the same object the in-process
+The node drives ``legible_nav.sim.world.World``, the same object the in-process
 ``run_episode`` drives, so a ROS episode and an in-process one are the same computation:
 - the robot follows ``cmd_vel`` (Twist, or TwistStamped with ``cmd_vel_stamped``):
   a = clip((v_cmd - v) / dt), omega = clip(omega_cmd);
@@ -18,7 +18,7 @@ Two modes:
   the same state after ``lockstep_timeout``.
 
 When the episode ends (``duration``, or every agent at its goal) the node logs the metrics
-(``legible_nav.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
+(``legible_nav.evaluation.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
 publishes them as JSON on ``episode/metrics`` (std_msgs/String, latched), writes them to
 ``metrics_file`` and, with ``exit_when_done``, exits.
 """
@@ -52,7 +52,7 @@ PLANNER_DIAGNOSTICS = 'legible_nav planner'
 
 def _scenario_with_overrides(node: Node):
     """Load the scenario of parameter ``scenario``, with the optional start/goal overrides."""
-    from legible_nav.scenarios import AgentSpec, parse_scenario
+    from legible_nav.sim.scenarios import AgentSpec, parse_scenario
 
     spec = declare(node, 'scenario', 'head-on:0', "'head-on:K' (K in 0..198, the paper's "
                    'head-on set) or the path of a scenario YAML file', read_only=True)
@@ -115,9 +115,9 @@ class SimulatorNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        from legible_nav.humans import HUMAN_MODELS
-        from legible_nav.params import Limits
-        from legible_nav.simulation import DEFAULT_NOISE, TELEOP, World
+        from legible_nav.sim.humans import HUMAN_MODELS
+        from legible_nav.core.params import Limits
+        from legible_nav.sim.world import DEFAULT_NOISE, TELEOP, World
 
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep (wait for the planner each '
                             'step, reproducible) or realtime (wall clock)', choices=MODES,
@@ -412,7 +412,7 @@ class SimulatorNode(Node):
     def episode_metrics(self) -> dict[str, Any]:
         """Return the metrics of the episode so far, in the ``episode --json`` schema."""
         from legible_nav.cli import json_ready
-        from legible_nav.metrics import episode_metrics, timing_stats
+        from legible_nav.evaluation.metrics import episode_metrics, timing_stats
 
         diag = self.planner_diag or {}
         method = self.method_label or diag.get('method') or 'unknown'

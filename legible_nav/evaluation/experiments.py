@@ -17,7 +17,7 @@ The paper's batch experiments (§V): many closed-loop episodes in parallel proce
   are kept one file per episode under ``traj/parts/`` and merged at the end.
 - ``summary.md``: per method and human model the median and IQR of each metric next to the
   paper's values (``PAPER``), the heading and markup analyses and the timing.
-- ``figures/``: the paper's Fig. 4, 5a, 5b and 6 (``legible_nav.figures``).
+- ``figures/``: the paper's Fig. 4, 5a, 5b and 6 (``legible_nav.evaluation.figures``).
 
 Seeds and scenarios: run i (0-based) of a batch started with ``--seed S`` uses noise seed
 S + i for every method and human model; without ``--scenario-file`` it is head-on scenario i
@@ -167,7 +167,7 @@ def group_name(study: str, method: str, variant: str, human: str) -> str:
 
 def build_scenario(settings: dict[str, Any], run: int):
     """Return the scenario of run ``run``: head-on scenario ``run`` or the file's."""
-    from legible_nav import scenarios
+    from legible_nav.sim import scenarios
     if settings['scenario'] is None:
         scenario = scenarios.head_on(run)
     else:
@@ -181,7 +181,7 @@ def build_scenario(settings: dict[str, Any], run: int):
 def robot_overrides(method: str, settings: dict[str, Any],
                     extra: Iterable[tuple[str, Any]] = ()) -> dict[str, Any]:
     """Return the overrides of ``method``: --set (IBR-planner methods only) and ``extra``."""
-    from legible_nav.params import METHODS
+    from legible_nav.core.params import METHODS
     out: dict[str, Any] = {}
     if method in METHODS:
         out.update(settings.get('robot_overrides') or {})
@@ -197,9 +197,9 @@ def execute_run(spec: RunSpec, settings: dict[str, Any],
     ``policies`` caches one robot policy per (method, variant) across calls; run_episode
     resets it before every episode.
     """
-    from legible_nav.metrics import episode_metrics
-    from legible_nav.policies import make_robot_policy
-    from legible_nav.simulation import run_episode
+    from legible_nav.evaluation.metrics import episode_metrics
+    from legible_nav.sim.policies import make_robot_policy
+    from legible_nav.sim.world import run_episode
 
     scenario = build_scenario(settings, spec.run)
     policy = policies.get((spec.method, spec.variant))
@@ -471,13 +471,13 @@ def load_trajectories(out: Path) -> dict[tuple[str, str, str, str], dict[str, An
 
 def _describe_policy(method: str, overrides: dict[str, Any]) -> dict[str, Any]:
     """Every parameter of a robot policy, for config.json."""
-    from legible_nav.params import method_preset, METHODS, to_dict, with_overrides
+    from legible_nav.core.params import method_preset, METHODS, to_dict, with_overrides
     if method in METHODS:
         params = method_preset(method)
         if overrides:
             params = with_overrides(params, overrides)
         return {'planner': to_dict(params)}
-    from legible_nav.policies import make_robot_policy
+    from legible_nav.sim.policies import make_robot_policy
     described: dict[str, Any] = {'overrides': overrides}
     try:
         policy = make_robot_policy(method, overrides or None)
@@ -494,7 +494,7 @@ def _describe_policy(method: str, overrides: dict[str, Any]) -> dict[str, Any]:
 
 
 def _describe_human(model: str) -> dict[str, Any]:
-    from legible_nav.params import HUMAN_PLANNER_MODELS, human_preset, to_dict
+    from legible_nav.core.params import HUMAN_PLANNER_MODELS, human_preset, to_dict
     if model in HUMAN_PLANNER_MODELS:
         return {'planner': to_dict(human_preset(model))}
     return {'model': model}
@@ -515,7 +515,7 @@ def _versions() -> dict[str, str]:
 def batch_settings(args: argparse.Namespace) -> dict[str, Any]:
     """Return what must be the same for every row of one DIR (checked when resuming)."""
     from legible_nav.cli import parse_overrides
-    from legible_nav.scenarios import load_scenario_file
+    from legible_nav.sim.scenarios import load_scenario_file
     scenario = None
     if args.scenario_file:
         scenario = load_scenario_file(args.scenario_file).to_dict()
@@ -618,7 +618,7 @@ def prepare_baselines(methods: list[str]) -> None:
     """
     if 'hj' not in methods:
         return
-    from legible_nav.policies import make_robot_policy
+    from legible_nav.sim.policies import make_robot_policy
     policy = make_robot_policy('hj')
     getattr(policy, 'table', None)      # loads the cached table, solving it first if missing
 
@@ -786,7 +786,7 @@ def heading_curves(trajs: dict, human: str, study: str = MAIN) -> dict[str, dict
     positive in every run: the curve shows when and how much the robot turns aside, and an
     early turn the wrong way shows as negative.
     """
-    from legible_nav.dynamics import wrap_angle
+    from legible_nav.core.dynamics import wrap_angle
     out = {}
     for (st, method, variant, hm), g in trajs.items():
         if st != study or hm != human:
@@ -991,9 +991,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def validate_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     """Check the arguments; return (methods, humans). Raises ValueError naming the problem."""
-    from legible_nav.humans import HUMAN_MODELS
-    from legible_nav.policies import ROBOT_METHODS
-    from legible_nav.scenarios import HEAD_ON_RUNS
+    from legible_nav.sim.humans import HUMAN_MODELS
+    from legible_nav.sim.policies import ROBOT_METHODS
+    from legible_nav.sim.scenarios import HEAD_ON_RUNS
     methods = _csv_list(args.methods)
     humans = _csv_list(args.humans)
     if not methods or not humans:
@@ -1028,7 +1028,7 @@ def validate_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
 
 def check_methods(methods: list[str], settings: dict[str, Any]) -> None:
     """Build each method's policy once: a bad override or a missing baseline is a ValueError."""
-    from legible_nav.policies import make_robot_policy
+    from legible_nav.sim.policies import make_robot_policy
     for method in methods:
         try:
             make_robot_policy(method, robot_overrides(method, settings) or None)
@@ -1047,7 +1047,7 @@ def finish(out: Path, figures: bool = True) -> dict[str, Any]:
     config = json.loads(config_path.read_text()) if config_path.exists() else {}
     written = {'summary': write_summary(out, rows, trajs, config), 'figures': []}
     if figures:
-        from legible_nav import figures as figs
+        from legible_nav.evaluation import figures as figs
         written['figures'] = figs.draw_all(out, rows, trajs)
     return written
 

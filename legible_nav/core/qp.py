@@ -25,8 +25,8 @@ import math
 import signal
 from typing import Sequence
 
-from legible_nav import dynamics
-from legible_nav.params import AgentCost, Limits, SolverSettings
+from legible_nav.core import dynamics
+from legible_nav.core.params import AgentCost, Limits, SolverSettings
 import numpy as np
 import osqp
 import scipy.sparse as sp

@@ -85,7 +85,7 @@ def representative_run(rows: list[dict[str, Any]], human: str, methods: list[str
 def fig4_trajectories(rows, trajs, human: str, methods: list[str], path: Path) -> Path:
     """Fig. 4: head-on trajectories of one representative run, one panel per method."""
     plt = _plt()
-    from legible_nav.metrics import min_dist
+    from legible_nav.evaluation.metrics import min_dist
     run = representative_run(rows, human, methods)
     n = len(methods)
     ncols = 1 if n <= 3 else 2
@@ -149,7 +149,7 @@ def _variant_of(trajs, study: str, method: str, human: str) -> str:
 
 def fig5a_heading(trajs, human: str, methods: list[str], path: Path) -> Path:
     """Fig. 5a right: mean robot heading change per method."""
-    from legible_nav.experiments import heading_curves
+    from legible_nav.evaluation.experiments import heading_curves
     plt = _plt()
     curves = heading_curves(trajs, human)
     fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -169,7 +169,7 @@ def fig5a_heading(trajs, human: str, methods: list[str], path: Path) -> Path:
 
 def fig5a_markup(trajs, path: Path) -> Path:
     """Fig. 5a left: mean robot |dtheta/dt| for each markup value."""
-    from legible_nav.experiments import MARKUP_CONTROL_WEIGHTS, markup_curves
+    from legible_nav.evaluation.experiments import MARKUP_CONTROL_WEIGHTS, markup_curves
     plt = _plt()
     curves = markup_curves(trajs)
     fig, ax = plt.subplots(figsize=(6, 3.6))

@@ -24,7 +24,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from legible_nav.interfaces import Wall
+from legible_nav.core.types import Wall
 import numpy as np
 import yaml
 

@@ -28,10 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import math
 
-from legible_nav import dynamics
-from legible_nav.interfaces import Observation, PlanResult, Wall
-from legible_nav.params import PlannerParams
-from legible_nav.trajopt import AgentOptimizer, SolveLog, Trajectory
+from legible_nav.core import dynamics
+from legible_nav.core.types import Observation, PlanResult, Wall
+from legible_nav.core.params import PlannerParams
+from legible_nav.core.scp import AgentOptimizer, SolveLog, Trajectory
 import numpy as np
 
 

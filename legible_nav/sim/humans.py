@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from legible_nav.interfaces import Observation
-from legible_nav.params import HUMAN_PLANNER_MODELS, human_preset
-from legible_nav.planner import Planner
+from legible_nav.core.types import Observation
+from legible_nav.core.params import HUMAN_PLANNER_MODELS, human_preset
+from legible_nav.core.planner import Planner
 import numpy as np
 
 

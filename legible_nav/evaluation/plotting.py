@@ -11,7 +11,7 @@ def plot_episode(result, path: str | Path, title: str | None = None) -> Path:
     """Top-down PNG of an episode: both trajectories, goals, collision discs at closest."""
     import matplotlib
     matplotlib.use('Agg')
-    from legible_nav.metrics import min_dist
+    from legible_nav.evaluation.metrics import min_dist
     import matplotlib.pyplot as plt
 
     path = Path(path)

@@ -14,11 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import time
 
-from legible_nav import dynamics
-from legible_nav.humans import HumanPolicy, make_human
-from legible_nav.interfaces import Observation, PlanResult, RobotPolicy
-from legible_nav.params import Limits
-from legible_nav.scenarios import Scenario
+from legible_nav.core import dynamics
+from legible_nav.sim.humans import HumanPolicy, make_human
+from legible_nav.core.types import Observation, PlanResult, RobotPolicy
+from legible_nav.core.params import Limits
+from legible_nav.sim.scenarios import Scenario
 import numpy as np
 
 

@@ -11,10 +11,10 @@ from functools import lru_cache
 import math
 from typing import Any
 
-from legible_nav import dynamics
-from legible_nav.params import AgentCost
-from legible_nav.qp import convenience
-from legible_nav.trajopt import goal_heading_near
+from legible_nav.core import dynamics
+from legible_nav.core.params import AgentCost
+from legible_nav.core.qp import convenience
+from legible_nav.core.scp import goal_heading_near
 import numpy as np
 
 
@@ -124,9 +124,9 @@ def solo_convenience(start: tuple, goal: tuple, steps: int, dt: float) -> float:
     noise, exact dynamics: the yardstick every agent's realised inconvenience is measured
     against, whatever method drove it.
     """
-    from legible_nav.interfaces import Observation
-    from legible_nav.params import method_preset
-    from legible_nav.planner import Planner
+    from legible_nav.core.types import Observation
+    from legible_nav.core.params import method_preset
+    from legible_nav.core.planner import Planner
     planner = Planner(method_preset('ours'), name='solo')
     x = np.array(start, float)
     states = [x]

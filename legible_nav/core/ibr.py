@@ -14,10 +14,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import time
 
-from legible_nav.params import PlannerParams
-from legible_nav.qp import convenience
-from legible_nav.safety import nearer_far_agents
-from legible_nav.trajopt import (AgentOptimizer, SideBySideIdeals, SolveLog,
+from legible_nav.core.params import PlannerParams
+from legible_nav.core.qp import convenience
+from legible_nav.core.safety import nearer_far_agents
+from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
                                  straight_line_guess, Trajectory)
 import numpy as np
 

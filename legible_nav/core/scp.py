@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 import math
 from typing import Sequence
 
-from legible_nav import dynamics
-from legible_nav.interfaces import QPStat
-from legible_nav.params import AgentCost, Limits, SolverSettings
-from legible_nav.qp import convenience, QPShape, QPSolution, TrajectoryQP
+from legible_nav.core import dynamics
+from legible_nav.core.types import QPStat
+from legible_nav.core.params import AgentCost, Limits, SolverSettings
+from legible_nav.core.qp import convenience, QPShape, QPSolution, TrajectoryQP
 import numpy as np
 
 

@@ -12,14 +12,14 @@ from __future__ import annotations
 import math
 import time
 
-from legible_nav import dynamics
-from legible_nav.ibr import IBRSolver
-from legible_nav.interfaces import Observation, PlanDiagnostics, PlanResult
-from legible_nav.params import method_preset, PlannerParams
-from legible_nav.qp import wall_rows
-from legible_nav.safety import (braking_controls, constant_velocity_positions,
+from legible_nav.core import dynamics
+from legible_nav.core.ibr import IBRSolver
+from legible_nav.core.types import Observation, PlanDiagnostics, PlanResult
+from legible_nav.core.params import method_preset, PlannerParams
+from legible_nav.core.qp import wall_rows
+from legible_nav.core.safety import (braking_controls, constant_velocity_positions,
                                 magnitude_problem, PlanningFrame, SafetyLayer)
-from legible_nav.trajopt import goal_heading_near
+from legible_nav.core.scp import goal_heading_near
 import numpy as np
 
 

@@ -35,10 +35,10 @@ import platform
 import time
 from typing import Any, Callable, Iterator
 
-from legible_nav.interfaces import Observation, PlanResult
-from legible_nav.params import method_preset, PlannerParams, with_overrides
-from legible_nav.planner import Planner
-from legible_nav.scenarios import AgentSpec, head_on, load_scenario_file, Scenario
+from legible_nav.core.types import Observation, PlanResult
+from legible_nav.core.params import method_preset, PlannerParams, with_overrides
+from legible_nav.core.planner import Planner
+from legible_nav.sim.scenarios import AgentSpec, head_on, load_scenario_file, Scenario
 import numpy as np
 
 
@@ -117,7 +117,7 @@ class _Timed:
 def record_episode(scenario: Scenario, human_model: str, seed: int,
                    steps: int | None = None, params: PlannerParams | None = None) -> Episode:
     """Run a closed-loop episode (robot: this package) and keep the robot's observations."""
-    from legible_nav.simulation import run_episode
+    from legible_nav.sim.world import run_episode
     if steps is not None:
         scenario = dataclasses.replace(scenario, duration=steps * 0.1)
     recorder = _Recorder(Planner(params or method_preset('ours')))
@@ -258,7 +258,7 @@ def scaling_scenario(humans: int, peripheral: int, seed: int) -> Scenario:
 
 def scaling(quick: bool, seed: int) -> list[dict[str, Any]]:
     """Closed-loop planning time of this package per (humans, peripheral, horizon) case."""
-    from legible_nav.simulation import run_episode
+    from legible_nav.sim.world import run_episode
     steps = QUICK_SCALING_STEPS if quick else SCALING_STEPS
     rows = []
     for horizon in SCALING_HORIZONS:
@@ -288,7 +288,7 @@ def _observed_solves(after: Callable[[Any, Any, float], None]) -> Iterator[None]
     Every solve, of one agent or of agents side by side, runs ``TrajectoryQP._solve``; the
     solution passed on is the first block's (status and OSQP's counts are the QP's).
     """
-    from legible_nav import qp as qp_module
+    from legible_nav.core import qp as qp_module
     original = qp_module.TrajectoryQP._solve
 
     def observed(self, *args, **kwargs):
@@ -357,7 +357,7 @@ def qp_accuracy(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[s
     """
     import osqp
     import scipy.sparse as sp
-    from legible_nav.qp import OK_STATUSES
+    from legible_nav.core.qp import OK_STATUSES
     errors: list[float] = []
     unsolved = [0]
 
@@ -516,7 +516,7 @@ def run(args: argparse.Namespace) -> int:
     episodes = [record_episode(sc, model, seed, steps) for sc, model, seed, steps in cases]
     make_reference = None
     if not args.no_reference:
-        from legible_nav.reference_planner import ReferencePlanner
+        from legible_nav.evaluation.reference_planner import ReferencePlanner
         make_reference = ReferencePlanner
     result = compare(episodes, Planner, make_reference)
     ours_ms, ref_ms = result.pop('_ours_ms'), result.pop('_ref_ms', None)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from legible_nav.interfaces import RobotPolicy
-from legible_nav.params import method_preset, METHODS, with_overrides
-from legible_nav.planner import Planner
+from legible_nav.core.types import RobotPolicy
+from legible_nav.core.params import method_preset, METHODS, with_overrides
+from legible_nav.core.planner import Planner
 
 
 ROBOT_METHODS = METHODS + ('sfm', 'hj')

@@ -2,8 +2,8 @@
 ``python -m legible_nav bag-metrics BAG [--json] [--plot out.png]``: metrics from a bag.
 
 Reads a rosbag2 directory (ours from the ``recorder``, or ``ros2 bag record`` of the same
-topics) with ``legible_nav.bags`` (no ROS needed), rebuilds the trajectories and computes
-the metrics of ``legible_nav.metrics.episode_metrics``, the schema of ``episode --json``.
+topics) with ``legible_nav.recording.rosbag`` (no ROS needed), rebuilds the trajectories and computes
+the metrics of ``legible_nav.evaluation.metrics.episode_metrics``, the schema of ``episode --json``.
 
 What is read:
 - the robot from ``odom`` (nav_msgs/Odometry: pose, forward speed = twist.linear.x);
@@ -48,7 +48,7 @@ def _stamp_ns(msg: Any) -> int:
 
 
 def _pose_state(pose: Any, speed: float, previous_yaw: float | None) -> list[float]:
-    from legible_nav import planar
+    from legible_nav.core import planar
     yaw = planar.unwrap_yaw(planar.orientation_yaw(pose.orientation), previous_yaw)
     return [float(pose.position.x), float(pose.position.y), yaw, float(speed)]
 
@@ -106,7 +106,7 @@ def _goal(messages: list[Any], first_stamp: int) -> list[float] | None:
     """Return the goal in force at the first state (the last one before it, else the first)."""
     if not messages:
         return None
-    from legible_nav import planar
+    from legible_nav.core import planar
     ordered = sorted(messages, key=_stamp_ns)
     before = [m for m in ordered if _stamp_ns(m) <= first_stamp]
     msg = before[-1] if before else ordered[0]
@@ -144,9 +144,9 @@ def human_ids_in(topics: list[str], prefix: str) -> list[str]:
 def episode_from_bag(path: str | Path, namespace: str = '', humans: list[str] | None = None,
                      world_frame: str | None = None):
     """Rebuild an EpisodeResult from a bag; also return what else the bag said."""
-    from legible_nav.bags import read_bag
-    from legible_nav.scenarios import AgentSpec, Scenario
-    from legible_nav.simulation import EpisodeResult
+    from legible_nav.recording.rosbag import read_bag
+    from legible_nav.sim.scenarios import AgentSpec, Scenario
+    from legible_nav.sim.world import EpisodeResult
     import numpy as np
 
     prefix = '/' + namespace.strip('/') if namespace.strip('/') else ''
@@ -236,7 +236,7 @@ def bag_metrics(path: str | Path, namespace: str = '', humans: list[str] | None 
                 ) -> tuple[dict[str, Any], Any, list[str]]:
     """(metrics in the ``episode --json`` schema, the EpisodeResult, notes) of a bag."""
     from legible_nav.cli import json_ready
-    from legible_nav.metrics import episode_metrics
+    from legible_nav.evaluation.metrics import episode_metrics
 
     result, recorded, diag, notes = episode_from_bag(path, namespace, humans)
     metrics = episode_metrics(result)
@@ -260,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
     """Print the metrics of a bag (and write its plot)."""
     import sys
 
-    from legible_nav.bags import BagError
+    from legible_nav.recording.rosbag import BagError
 
     humans = [h.strip() for h in args.humans.split(',') if h.strip()] or None
     try:
@@ -270,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
     for note in notes:
         print(f'warning: {note}', file=sys.stderr)
     if args.plot:
-        from legible_nav.plotting import plot_episode
+        from legible_nav.evaluation.plotting import plot_episode
         metrics['plot'] = str(plot_episode(result, args.plot,
                                            title=f'{Path(args.bag).name}: {result.method} '
                                            f"MinDist {metrics['min_dist']:.3f} m"))

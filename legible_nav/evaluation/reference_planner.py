@@ -18,12 +18,12 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from legible_nav import dynamics
-from legible_nav.ibr import IBRSolver
-from legible_nav.interfaces import Observation, QPStat
-from legible_nav.params import AgentCost, Limits, PlannerParams, SolverSettings
-from legible_nav.planner import Planner
-from legible_nav.trajopt import SCPAgent, SolveLog, Trajectory
+from legible_nav.core import dynamics
+from legible_nav.core.ibr import IBRSolver
+from legible_nav.core.types import Observation, QPStat
+from legible_nav.core.params import AgentCost, Limits, PlannerParams, SolverSettings
+from legible_nav.core.planner import Planner
+from legible_nav.core.scp import SCPAgent, SolveLog, Trajectory
 import numpy as np
 
 

@@ -1,0 +1,1 @@
+"""Evaluation: metrics, batch experiments, figures, the reference planner, the benchmark."""
