@@ -9,9 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import sys
-from typing import Any
 
 from legible_nav import __version__
 
@@ -22,17 +20,6 @@ EXTERNAL_COMMANDS = {
     'experiment': ('legible_nav.evaluation.experiments', "the paper's batch experiments"),
     'bag-metrics': ('legible_nav.recording.bag_metrics', 'metrics and a plot from a recorded bag'),
 }
-
-
-def json_ready(value: Any) -> Any:
-    """Replace inf/NaN (not JSON) by None, recursively."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    return value
 
 
 def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,22 +41,11 @@ def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--plot', help='write a PNG of the trajectories here')
 
 
-def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """KEY=VALUE strings to a dict with YAML-typed values."""
-    import yaml
-    out = {}
-    for item in items:
-        key, sep, value = item.partition('=')
-        if not sep:
-            raise ValueError(f'--set takes KEY=VALUE, got {item!r}')
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
 def run_episode_command(args: argparse.Namespace) -> int:
     """Simulate one episode in process and print its metrics."""
     from legible_nav.evaluation.metrics import episode_metrics
-    from legible_nav.sim.policies import make_robot_policy
+    from legible_nav.evaluation.store import json_ready
+    from legible_nav.sim.policies import make_robot_policy, parse_overrides
     from legible_nav.sim.scenarios import load_scenario_file, parse_scenario
     from legible_nav.sim.world import run_episode
 

@@ -233,7 +233,7 @@ ln_on_exit() {
   if [ -n "${ln_bag:-}" ] && [ -f "$ln_bag/metadata.yaml" ]; then
     ln_log "closed bag: $ln_bag"
   elif [ -n "${ln_bag:-}" ] && [ -e "$ln_bag" ]; then
-    ln_log "the bag $ln_bag was not closed (python -m legible_nav.recording.rosbag recover $ln_bag)"
+    ln_log "the bag $ln_bag was not closed (python -m legible_nav bag recover $ln_bag)"
   fi
   return $status
 }

@@ -70,7 +70,7 @@ def assert_same_metrics(ros: dict, in_process: dict, tolerance: float = 1e-6) ->
 
 
 def test_lockstep_ros_episode_repeats_the_in_process_episode(start_node, ros_env, tmp_path):
-    from legible_nav.cli import json_ready
+    from legible_nav.evaluation.store import json_ready
     from legible_nav.evaluation.metrics import episode_metrics
     from legible_nav.sim.policies import make_robot_policy
     from legible_nav.sim.scenarios import head_on

@@ -12,8 +12,8 @@ from pathlib import Path
 import subprocess
 import sys
 
-from legible_nav.evaluation import experiments
 from legible_nav.cli import main
+from legible_nav.evaluation import experiments
 from legible_nav.evaluation.figures import expected_figures
 from legible_nav.sim.scenarios import load_scenario_file
 import numpy as np

@@ -17,7 +17,7 @@ planner for good.
 import math
 
 from legible_nav.core import dynamics
-from legible_nav.core.types import Observation, Wall
+from legible_nav.core.datatypes import Observation, Wall
 from legible_nav.core.params import Limits, method_preset, with_overrides
 from legible_nav.core.planner import Planner
 import numpy as np

@@ -2,9 +2,9 @@
 
 import math
 
-from legible_nav.core import dynamics
 from legible_nav.baselines import hj
-from legible_nav.core.types import Observation
+from legible_nav.core import dynamics
+from legible_nav.core.datatypes import Observation
 from legible_nav.core.params import method_preset
 from legible_nav.core.planner import Planner
 import numpy as np

@@ -1,7 +1,7 @@
 """Parameters: presets as in the paper, validation names the parameter and its range."""
 
 from legible_nav.core.params import (AgentCost, human_preset, Limits, method_preset, PlannerParams,
-                                with_overrides)
+                                     with_overrides)
 import pytest
 
 

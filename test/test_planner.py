@@ -8,11 +8,12 @@ awkward input.
 import math
 
 from legible_nav.core import dynamics
-from legible_nav.core.types import Observation, Wall
-from legible_nav.core.params import (AgentCost, human_preset, Limits, method_preset, SolverSettings,
-                                with_overrides)
-from legible_nav.core.planner import InvalidObservation, Planner
-from legible_nav.core.qp import convenience
+from legible_nav.core.conditioning import InvalidObservation
+from legible_nav.core.datatypes import Observation, Wall
+from legible_nav.core.inconvenience import convenience
+from legible_nav.core.params import (AgentCost, human_preset, Limits, method_preset,
+                                     SolverSettings, with_overrides)
+from legible_nav.core.planner import Planner
 from legible_nav.core.scp import AgentOptimizer, SideBySideIdeals, straight_line_guess
 import numpy as np
 import pytest

@@ -17,10 +17,11 @@ import os
 from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 from legible_nav.core import dynamics
-from legible_nav.core.types import Observation, Wall
+from legible_nav.core.conditioning import InvalidObservation
+from legible_nav.core.conditioning import MAX_AGENT_RANGE, MAX_GOAL_RANGE, MAX_SPEED
+from legible_nav.core.datatypes import Observation, Wall
 from legible_nav.core.params import Limits, method_preset, with_overrides
-from legible_nav.core.planner import InvalidObservation, Planner
-from legible_nav.core.safety import MAX_AGENT_RANGE, MAX_GOAL_RANGE, MAX_SPEED
+from legible_nav.core.planner import Planner
 import numpy as np
 import pytest
 

@@ -2,11 +2,12 @@
 
 import cvxpy as cp
 from legible_nav.core import dynamics
+from legible_nav.core.inconvenience import (budget_hessian, convenience,
+                                            convenience_and_gradient, hessian_times)
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
-from legible_nav.core.qp import (budget_hessian, convenience, convenience_and_gradient, hessian_times,
-                            QPShape, TrajectoryQP)
+from legible_nav.core.qp import QPShape, TrajectoryQP
 from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
-                                 straight_line_guess, Trajectory)
+                                  straight_line_guess, Trajectory)
 import numpy as np
 import pytest
 

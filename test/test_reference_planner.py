@@ -5,10 +5,10 @@ from pathlib import Path
 import subprocess
 import sys
 
-from legible_nav.evaluation.benchmark import record_episode
-from legible_nav.core.types import Observation
+from legible_nav.core.datatypes import Observation
+from legible_nav.core.inconvenience import convenience
 from legible_nav.core.planner import Planner
-from legible_nav.core.qp import convenience
+from legible_nav.evaluation.benchmark import record_episode
 from legible_nav.evaluation.reference_planner import ReferencePlanner
 from legible_nav.sim.scenarios import head_on
 import numpy as np
@@ -71,9 +71,9 @@ def test_reference_keeps_the_budget_exactly_as_a_quadratic_constraint(head_on_st
 
 def _ibr_inputs(planner, obs):
     """Return what Planner.plan hands IBR for obs (in the robot-centred frame)."""
-    from legible_nav.core.safety import constant_velocity_positions
+    from legible_nav.core.prediction import constant_velocity_positions
     from legible_nav.core.qp import wall_rows
-    from legible_nav.core.safety import PlanningFrame
+    from legible_nav.core.conditioning import PlanningFrame
     from legible_nav.core.scp import goal_heading_near
     local = PlanningFrame(obs).local()
     p = planner.params
@@ -87,7 +87,8 @@ def _ibr_inputs(planner, obs):
 
 
 def test_importing_the_reference_planner_does_not_import_cvxpy():
-    code = ('import sys, legible_nav.evaluation.reference_planner, legible_nav.evaluation.benchmark; '
+    code = ('import sys, legible_nav.evaluation.reference_planner, '
+            'legible_nav.evaluation.benchmark; '
             'print("cvxpy" in sys.modules)')
     out = subprocess.run([sys.executable, '-c', code], cwd=REPO_ROOT, capture_output=True,
                          text=True, timeout=60, check=True)

@@ -9,16 +9,17 @@ leaves the episodes against the cooperative human untouched.
 import math
 
 from legible_nav.core import dynamics
-from legible_nav.core.types import Observation
-from legible_nav.evaluation.metrics import episode_metrics
+from legible_nav.core.conditioning import nearer_far_agents
+from legible_nav.core.datatypes import Observation
 from legible_nav.core.params import method_preset, SafetyParams, with_overrides
 from legible_nav.core.planner import Planner
+from legible_nav.core.prediction import constant_velocity_positions
+from legible_nav.core.safety import braking_controls, clearance, SafetyLayer
+from legible_nav.core.scp import Trajectory
+from legible_nav.evaluation.metrics import episode_metrics
 from legible_nav.sim.policies import make_robot_policy
-from legible_nav.core.safety import (braking_controls, clearance, constant_velocity_positions,
-                                nearer_far_agents, SafetyLayer)
 from legible_nav.sim.scenarios import head_on
 from legible_nav.sim.world import run_episode
-from legible_nav.core.scp import Trajectory
 import numpy as np
 import pytest
 

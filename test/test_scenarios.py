@@ -1,21 +1,24 @@
-"""Scenarios: the head-on set matches the reference CSV; scenario files are validated."""
+"""
+Scenarios: the head-on set matches the reference code's states; scenario files are validated.
+
+``data/headon_robot_states.csv``: the robot's start and goal of each of the 199 head-on runs
+as the paper's reference code generates them (run, sx, sy, stheta, sv, gx, gy, gtheta, gv).
+"""
 
 import math
 from pathlib import Path
 
 from legible_nav.sim.scenarios import (head_on, HEAD_ON_RUNS, head_on_set, load_scenario_file,
-                                   parse_scenario, reference_head_on_states, scenario_from_dict)
+                                       parse_scenario, scenario_from_dict)
 import numpy as np
 import pytest
 
 
-REFERENCE_CSV = Path(__file__).resolve().parents[1].parent / 'shared' / 'reference' / \
-    'headon_robot_states.csv'
+REFERENCE_CSV = Path(__file__).resolve().parent / 'data' / 'headon_robot_states.csv'
 
 
-@pytest.mark.skipif(not REFERENCE_CSV.exists(), reason=f'{REFERENCE_CSV} not present')
 def test_head_on_set_matches_the_reference_csv():
-    ref = reference_head_on_states(REFERENCE_CSV)
+    ref = np.loadtxt(REFERENCE_CSV, delimiter=',', skiprows=1)[:, 1:]
     assert len(ref) == HEAD_ON_RUNS
     for i, scenario in enumerate(head_on_set()):
         start, goal = np.array(scenario.robot.start), np.array(scenario.robot.goal)

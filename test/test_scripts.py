@@ -47,7 +47,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.ros
 def test_run_episode_script_prints_the_episode_metrics_as_its_last_line(ros_env, tmp_path):
-    from legible_nav.cli import json_ready
+    from legible_nav.evaluation.store import json_ready
     from legible_nav.evaluation.metrics import episode_metrics
     from legible_nav.sim.policies import make_robot_policy
     from legible_nav.sim.scenarios import load_scenario_file

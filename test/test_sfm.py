@@ -2,11 +2,11 @@
 
 import math
 
-from legible_nav.core import dynamics
 from legible_nav.baselines.sfm import (ellipse_semi_minor, force_to_control, fov_weight, repulsion,
                                        SFMParams, social_force, SocialForcePolicy)
-from legible_nav.core.types import Observation, Wall
-from legible_nav.core.planner import InvalidObservation
+from legible_nav.core import dynamics
+from legible_nav.core.conditioning import InvalidObservation
+from legible_nav.core.datatypes import Observation, Wall
 import numpy as np
 import pytest
 

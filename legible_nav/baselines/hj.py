@@ -81,10 +81,11 @@ from pathlib import Path
 import time
 
 from legible_nav.core import dynamics
-from legible_nav.baselines.sfm import constant_velocity_states
-from legible_nav.core.types import Observation, PlanResult, QPStat
+from legible_nav.core.conditioning import validate_observation
+from legible_nav.core.datatypes import Observation, PlanResult, QPStat, SOLVED_STATUSES
 from legible_nav.core.params import _check, method_preset, PlannerParams
-from legible_nav.core.planner import Planner, validate_observation
+from legible_nav.core.planner import Planner
+from legible_nav.core.prediction import constant_velocity_states
 import numpy as np
 import osqp
 import scipy.sparse as sp
@@ -535,7 +536,7 @@ def filter_control(table: ValueTable, rel: np.ndarray, nominal: np.ndarray,
     solve_ms = 1e3 * (time.perf_counter() - start)
     status = str(res.info.status)
     z = res.x
-    solved = status in ('solved', 'solved inaccurate')
+    solved = status in SOLVED_STATUSES
     if z is None or not np.all(np.isfinite(z)) or not solved:
         # The QP with slack is always feasible; this is a numerical failure. Brake: the
         # safest single action without a value gradient.

@@ -53,9 +53,10 @@ import math
 import time
 
 from legible_nav.core import dynamics
-from legible_nav.core.types import Observation, PlanDiagnostics, PlanResult, Wall
+from legible_nav.core.conditioning import validate_observation
+from legible_nav.core.datatypes import Observation, PlanDiagnostics, PlanResult, Wall
 from legible_nav.core.params import _check, Limits
-from legible_nav.core.planner import validate_observation
+from legible_nav.core.prediction import constant_velocity_states
 import numpy as np
 
 
@@ -220,18 +221,6 @@ def held_controls(state: np.ndarray, control: np.ndarray, params: SFMParams) -> 
         out[t, 1] = min(max(out[t, 1], a_lo), a_hi)
         v += out[t, 1] * params.dt
     out[0] = control
-    return out
-
-
-def constant_velocity_states(states: np.ndarray, horizon: int, dt: float) -> list[np.ndarray]:
-    """(N+1, 4) constant-velocity predictions of agents (M, 4)."""
-    out = []
-    t = np.arange(horizon + 1) * dt
-    for s in np.asarray(states, float).reshape(-1, 4):
-        pred = np.tile(s, (horizon + 1, 1))
-        pred[:, 0] += s[3] * math.cos(s[2]) * t
-        pred[:, 1] += s[3] * math.sin(s[2]) * t
-        out.append(pred)
     return out
 
 

@@ -14,11 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import time
 
+from legible_nav.core.conditioning import nearer_far_agents
+from legible_nav.core.inconvenience import inconvenience_budget, relative_inconvenience
 from legible_nav.core.params import PlannerParams
-from legible_nav.core.qp import convenience
-from legible_nav.core.safety import nearer_far_agents
 from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
-                                 straight_line_guess, Trajectory)
+                                  straight_line_guess, Trajectory)
 import numpy as np
 
 
@@ -136,9 +136,10 @@ class IBRSolver:
                 else:
                     ideals.append(guesses[i])
                     guessed.add(i)
-        budgets = [_budget(p.ego.budget, ego_ideal, goal, p.ego.inconvenience_weights)]
-        budgets += [_budget(p.other.budget, ideals[i], other_goals[i],
-                            p.other.inconvenience_weights) for i in range(n_h)]
+        budgets = [inconvenience_budget(p.ego.budget, ego_ideal.states, goal,
+                                        p.ego.inconvenience_weights)]
+        budgets += [inconvenience_budget(p.other.budget, ideals[i].states, other_goals[i],
+                                         p.other.inconvenience_weights) for i in range(n_h)]
 
         ego = ego_ideal
         others = list(ideals)
@@ -188,21 +189,9 @@ class IBRSolver:
         plans = [ego] + others
         ideal_all = [ego_ideal] + ideals
         weights = [p.ego.inconvenience_weights] + [p.other.inconvenience_weights] * n_h
-        incon = []
-        for plan, ideal, g, w in zip(plans, ideal_all, goals, weights):
-            g4 = np.array([g[0], g[1], g[2], 0.0])
-            c_ideal = convenience(ideal.states, g4, w)
-            incon.append((convenience(plan.states, g4, w) - c_ideal) / max(c_ideal, 1e-9))
+        incon = [relative_inconvenience(plan.states, ideal.states, g, w)
+                 for plan, ideal, g, w in zip(plans, ideal_all, goals, weights)]
         return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
                          budgets=budgets, inconvenience=incon, rounds=rounds, log=log,
                          deadline_hit=deadline_hit, skipped_ideals=len(guessed),
                          skipped_responses=skipped_responses)
-
-
-def _budget(rho: float | None, ideal: Trajectory, goal: np.ndarray,
-            weights: tuple[float, float, float]) -> float | None:
-    """(1 + rho) c(ideal), or None when the budget is off."""
-    if rho is None:
-        return None
-    g4 = np.array([goal[0], goal[1], goal[2], 0.0])
-    return (1.0 + rho) * convenience(ideal.states, g4, weights)

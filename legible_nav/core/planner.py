@@ -9,62 +9,19 @@ brakes within the limits.
 
 from __future__ import annotations
 
-import math
 import time
 
 from legible_nav.core import dynamics
+from legible_nav.core.conditioning import PlanningFrame, validate_observation
+from legible_nav.core.datatypes import (Observation, PlanDiagnostics, PlanResult,
+                                        SOLVED_STATUSES)
 from legible_nav.core.ibr import IBRSolver
-from legible_nav.core.types import Observation, PlanDiagnostics, PlanResult
 from legible_nav.core.params import method_preset, PlannerParams
+from legible_nav.core.prediction import constant_velocity_positions, inferred_goal
 from legible_nav.core.qp import wall_rows
-from legible_nav.core.safety import (braking_controls, constant_velocity_positions,
-                                magnitude_problem, PlanningFrame, SafetyLayer)
+from legible_nav.core.safety import braking_controls, SafetyLayer
 from legible_nav.core.scp import goal_heading_near
 import numpy as np
-
-
-# A human without a known goal is assumed to keep walking where it heads: its goal is put
-# this far ahead along its heading (well beyond the 2.5 s horizon at walking speed).
-INFERRED_GOAL_DISTANCE = 10.0
-
-
-class InvalidObservation(ValueError):
-    """An observation the planner refuses (NaN, inf, wrong shape)."""
-
-
-def validate_observation(obs: Observation) -> None:
-    """Raise InvalidObservation naming the first non-finite input."""
-    arrays = (('robot_state', obs.robot_state), ('robot_goal', obs.robot_goal),
-              ('human_states', obs.human_states), ('peripheral_states', obs.peripheral_states))
-    # One sum per array: finite sums (nearly always) mean finite entries; only otherwise is
-    # each array searched (a sum can also overflow: then nothing is found and nothing raised).
-    if not math.isfinite(sum(float(np.sum(value)) for _, value in arrays)):
-        for name, value in arrays:
-            if not np.all(np.isfinite(value)):
-                raise InvalidObservation(f'{name} is not finite: {np.asarray(value).tolist()}')
-    if obs.human_goals is not None:
-        if len(obs.human_goals) != len(obs.human_states):
-            raise InvalidObservation(f'{len(obs.human_goals)} human goals for '
-                                     f'{len(obs.human_states)} humans')
-        if not np.all(np.isfinite(obs.human_goals)):
-            raise InvalidObservation(f'human_goals is not finite: {obs.human_goals.tolist()}')
-    problem = magnitude_problem(obs)
-    if problem:
-        raise InvalidObservation(problem)
-
-
-def inferred_goal(state: np.ndarray) -> np.ndarray:
-    """Return the goal assumed for an agent whose goal is unknown: straight ahead."""
-    th = float(state[2])
-    return np.array([state[0] + INFERRED_GOAL_DISTANCE * math.cos(th),
-                     state[1] + INFERRED_GOAL_DISTANCE * math.sin(th), th])
-
-
-def braking_control(state: np.ndarray, params: PlannerParams) -> np.ndarray:
-    """Straight ahead, decelerating to rest as fast as the limits allow."""
-    v = float(state[3])
-    a_max = params.limits.accel_max
-    return np.array([0.0, float(np.clip(-v / params.dt, -a_max, a_max))])
 
 
 class Planner:
@@ -91,7 +48,7 @@ class Planner:
         """Plan one MPC step. Raises InvalidObservation on non-finite input."""
         start = time.perf_counter()
         validate_observation(obs)
-        # Robot-centred, wrapped headings: the same problem, well scaled (safety.py).
+        # Robot-centred, wrapped headings: the same problem, well scaled (conditioning.py).
         frame = PlanningFrame(obs)
         obs = frame.local()
         p = self.params
@@ -170,7 +127,7 @@ class Planner:
         lim = p.limits
         controls[0] = dynamics.clip_control(controls[0], lim.omega_max, lim.accel_max)
         failed = [s.status for s in diag.qp_stats
-                  if s.status not in ('solved', 'solved inaccurate')]
+                  if s.status not in SOLVED_STATUSES]
         diag.message = (diag.message + '; ' if diag.message else '') + \
             f'QP failed ({", ".join(sorted(set(failed))) or "non-finite plan"}): {diag.mode}'
         states = dynamics.rollout(x0, controls, p.dt)

@@ -26,6 +26,8 @@ import signal
 from typing import Sequence
 
 from legible_nav.core import dynamics
+from legible_nav.core.datatypes import SOLVED_STATUSES
+from legible_nav.core.inconvenience import budget_hessian
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
 import numpy as np
 import osqp
@@ -34,7 +36,6 @@ import scipy.sparse as sp
 
 INF = np.inf
 OSQP_INF = 1e30          # OSQP's infinity: bounds beyond it are treated as absent
-OK_STATUSES = ('solved', 'solved inaccurate')
 # OSQP's initial ADMM step size. Its adaptive estimates on these QPs settle at 0.3-0.8 but
 # rarely differ from its default 0.1 by the factor 5 that triggers an update; starting at
 # 0.3 takes ~40 % fewer iterations over recorded closed-loop QPs (docs/performance.md).
@@ -645,7 +646,7 @@ class TrajectoryQP:
         result = self._unpack(self._solver, x0)
         sols = result[2]
         self._last_states = sols[0].states if single else result[0]
-        if sols[0].status not in OK_STATUSES:
+        if sols[0].status not in SOLVED_STATUSES:
             # After a failure OSQP's warm start (or factorisation) may be unusable: set up
             # afresh at the next solve, so one bad step never poisons the later ones.
             self._solver = None
@@ -696,11 +697,11 @@ class TrajectoryQP:
         z = solver.solution.x
         self._last_z = z
         # (a sum is finite iff every entry is: solutions are far below overflow)
-        ok = status in OK_STATUSES and z is not None and math.isfinite(float(z.sum()))
+        ok = status in SOLVED_STATUSES and z is not None and math.isfinite(float(z.sum()))
         if not ok:
             self._last_z = None         # never a warm start
             z = np.full(self.n, np.nan)
-            if status in OK_STATUSES:
+            if status in SOLVED_STATUSES:
                 status = 'non-finite solution'
         by_block = z.reshape(n_blocks, self.n1)
         osqp_states = by_block[:, :4 * n_steps].reshape(n_blocks, n_steps, 4)
@@ -837,93 +838,6 @@ class _CompiledSolver:
         self._solution = value
 
 
-# ------------------------------------------------------------ the convenience c
-def convenience(states: np.ndarray, goal4: np.ndarray,
-                weights: tuple[float, float, float]) -> float:
-    """
-    Return c(tau) of algorithm.md §3 for states x_0..x_N.
-
-    c = w1 sum ||p_{t+1} - p_t||^2 + w2 sum_{t<=N-2} (v_{t+1} - v_t)^2 + w3 ||x_N - g||^2,
-    g = [gx, gy, heading, 0].
-    """
-    step = states[1:] - states[:-1]
-    err = states[-1] - goal4
-    mask = _convenience_weights(len(step), weights)
-    return float(np.vdot(step * step, mask) + weights[2] * (err @ err))
-
-
-_CONVENIENCE_WEIGHTS: dict[tuple[int, tuple[float, float, float]], np.ndarray] = {}
-
-
-def _convenience_weights(n_steps: int, weights: tuple[float, float, float]) -> np.ndarray:
-    """(N, 4) weights of the squared steps in c: w1 on positions, w2 on v except the last."""
-    key = (n_steps, tuple(weights))
-    mask = _CONVENIENCE_WEIGHTS.get(key)
-    if mask is None:
-        mask = np.zeros((n_steps, 4))
-        mask[:, :2] = weights[0]
-        mask[:-1, 3] = weights[1]
-        if len(_CONVENIENCE_WEIGHTS) < 256:
-            _CONVENIENCE_WEIGHTS[key] = mask
-    return mask
-
-
-def convenience_and_gradient(states: np.ndarray, goal4: np.ndarray,
-                             weights: tuple[float, float, float]
-                             ) -> tuple[float, np.ndarray]:
-    """c(tau) and dc/dx_t for t = 0..N (row 0 is unused: x_0 is fixed)."""
-    w1, w2, w3 = weights
-    step = states[1:] - states[:-1]                  # x_{t+1} - x_t, t = 0..N-1
-    sq = step * step
-    err = states[-1] - goal4
-    value = float(w1 * sq[:, :2].sum() + w2 * sq[:-1, 3].sum() + w3 * (err @ err))
-    grad = np.zeros_like(states)
-    g_pos = (2 * w1) * step[:, :2]
-    grad[1:, :2] = g_pos
-    grad[:-1, :2] -= g_pos
-    g_v = (2 * w2) * step[:-1, 3]                    # v_{t+1} - v_t, t = 0..N-2
-    grad[1:-1, 3] = g_v
-    grad[:-2, 3] -= g_v
-    grad[-1] += (2 * w3) * err
-    return value, grad
-
-
-def budget_hessian(n_steps: int, weights: tuple[float, float, float]
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """
-    Return the Hessian of c over x_1..x_N: its diagonal and off-diagonal entries.
-
-    The diagonal as (N, 4), the off-diagonal entries in the order of the 'budget_off'
-    pattern block (px_t-px_{t+1}, py_t-py_{t+1}, v_t-v_{t+1}).
-    """
-    w1, w2, w3 = weights
-    diag = np.zeros((n_steps, 4))
-    t = np.arange(1, n_steps + 1)
-    diag[:, 0] = diag[:, 1] = 2 * w1 * (1 + (t <= n_steps - 1))
-    diag[:, 3] = 2 * w2 * ((t <= n_steps - 1).astype(float) + (t <= n_steps - 2))
-    diag[-1] += 2 * w3 * np.array([1.0, 1.0, 1.0, 1.0])
-    off = np.concatenate([np.full(n_steps - 1, -2 * w1), np.full(n_steps - 1, -2 * w1),
-                          np.full(n_steps - 2, -2 * w2)])
-    return diag, off
-
-
-def hessian_times(states: np.ndarray, diag: np.ndarray, off: np.ndarray) -> np.ndarray:
-    """(Hessian of c) @ x over x_1..x_N, returned as (N+1, 4) with row 0 zero."""
-    n_steps = len(states) - 1
-    x = states[1:]
-    out = np.zeros_like(states)
-    hx = diag * x
-    k = n_steps - 1
-    for comp, o in ((0, off[:k]), (1, off[k:2 * k])):
-        hx[:-1, comp] += o * x[1:, comp]
-        hx[1:, comp] += o * x[:-1, comp]
-    ov = off[2 * k:]
-    hx[:-2, 3] += ov * x[1:-1, 3]
-    hx[1:-1, 3] += ov * x[:-2, 3]
-    out[1:] = hx
-    return out
-
-
 def wall_rows(walls, agent_radius: float) -> np.ndarray:
     """(W, 3) rows [nx, ny, b + radius] for n . p >= b + radius."""
     rows = []
@@ -933,12 +847,4 @@ def wall_rows(walls, agent_radius: float) -> np.ndarray:
     return np.array(rows, float).reshape(-1, 3)
 
 
-def finite_or_raise(name: str, value: np.ndarray) -> None:
-    """Raise ValueError naming the input when it holds NaN or inf."""
-    if not np.all(np.isfinite(value)):
-        raise ValueError(f'{name} is not finite: {np.asarray(value).tolist()}')
-
-
-__all__ = ['QPShape', 'QPSolution', 'TrajectoryQP', 'convenience',
-           'convenience_and_gradient', 'budget_hessian', 'hessian_times', 'wall_rows',
-           'finite_or_raise']
+__all__ = ['QPShape', 'QPSolution', 'TrajectoryQP', 'wall_rows']

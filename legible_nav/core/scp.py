@@ -17,13 +17,13 @@ import math
 from typing import Sequence
 
 from legible_nav.core import dynamics
-from legible_nav.core.types import QPStat
+from legible_nav.core.datatypes import QPStat, SOLVED_STATUSES
+from legible_nav.core.inconvenience import convenience, goal_vector
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
-from legible_nav.core.qp import convenience, QPShape, QPSolution, TrajectoryQP
+from legible_nav.core.qp import QPShape, QPSolution, TrajectoryQP
 import numpy as np
 
 
-OK_STATUSES = ('solved', 'solved inaccurate')
 # Budget multipliers below this are OSQP round-off (an inactive budget row).
 MULTIPLIER_ZERO = 1e-6
 # Collision-row screening (AgentOptimizer._solve_screened): from this many other agents on,
@@ -194,7 +194,7 @@ class SideBySideIdeals:
         for _ in range(self.iterations):
             states, controls, sols = qp.solve_blocks(x0, goals, states, controls, walls)
             _record(log, label, 'ideal', sols[0])    # (status and counts are the QP's)
-            if sols[0].status not in OK_STATUSES:
+            if sols[0].status not in SOLVED_STATUSES:
                 return None
         return [_ideal_plan(sol) for sol in sols]
 
@@ -293,13 +293,13 @@ class AgentOptimizer(SCPAgent):
         qp = self._qp('ideal', 0, len(walls), False)
         sol = qp.solve(x0, goal, lin.states, lin.controls, self._no_others, walls)
         self._log(log, 'ideal', sol)
-        return _ideal_plan(sol) if sol.status in OK_STATUSES else None
+        return _ideal_plan(sol) if sol.status in SOLVED_STATUSES else None
 
     def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                             others: np.ndarray, lin: Trajectory, budget: float | None,
                             log: SolveLog | None) -> Trajectory | None:
         sol = self._solve_screened(x0, goal, walls, others, lin, budget, log)
-        if sol.status not in OK_STATUSES:
+        if sol.status not in SOLVED_STATUSES:
             return None
         slack = max(_largest(sol.collision_slack), _largest(sol.wall_slack))
         return Trajectory(sol.states, sol.controls, max_slack=slack)
@@ -339,7 +339,7 @@ class AgentOptimizer(SCPAgent):
             sub = others[near]
             qp = self._qp('follower', len(sub), len(walls), with_budget)
             sol = self._solve_with_budget(qp, x0, goal, walls, sub, lin, budget, log)
-            if sol.status not in OK_STATUSES or near.all():
+            if sol.status not in SOLVED_STATUSES or near.all():
                 return sol
             # the left-out rows at the answer: |d|^2 + 2 d . (p - p_bar) - r^2 >= 0
             far = ~near
@@ -379,7 +379,7 @@ class AgentOptimizer(SCPAgent):
             self._log(log, 'follower', sol)
             return sol
         s = self.settings
-        g4 = np.array([goal[0], goal[1], goal[2], 0.0])
+        g4 = goal_vector(goal)
         weights = self.cost.inconvenience_weights
         point = lin.states
         lam = self.budget_multiplier
@@ -390,7 +390,7 @@ class AgentOptimizer(SCPAgent):
             sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls, budget=budget,
                            budget_lin=point, budget_multiplier=lam, soft_budget=soft)
             self._log(log, 'follower', sol)
-            if sol.status not in OK_STATUSES and not soft:
+            if sol.status not in SOLVED_STATUSES and not soft:
                 # A budget the linearised problem cannot meet: let its exact-penalty slack
                 # take up the excess from now on (qp.BUDGET_SLACK_PENALTY).
                 soft = True
@@ -398,7 +398,7 @@ class AgentOptimizer(SCPAgent):
                                budget=budget, budget_lin=point, budget_multiplier=lam,
                                soft_budget=True)
                 self._log(log, 'follower', sol)
-            if sol.status not in OK_STATUSES:
+            if sol.status not in SOLVED_STATUSES:
                 self.budget_multiplier = 0.0
                 return sol
             value = convenience(sol.states, g4, weights)

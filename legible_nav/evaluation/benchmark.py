@@ -35,9 +35,10 @@ import platform
 import time
 from typing import Any, Callable, Iterator
 
-from legible_nav.core.types import Observation, PlanResult
+from legible_nav.core.datatypes import Observation, PlanResult
 from legible_nav.core.params import method_preset, PlannerParams, with_overrides
 from legible_nav.core.planner import Planner
+from legible_nav.evaluation.store import json_ready
 from legible_nav.sim.scenarios import AgentSpec, head_on, load_scenario_file, Scenario
 import numpy as np
 
@@ -357,12 +358,12 @@ def qp_accuracy(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[s
     """
     import osqp
     import scipy.sparse as sp
-    from legible_nav.core.qp import OK_STATUSES
+    from legible_nav.core.datatypes import SOLVED_STATUSES
     errors: list[float] = []
     unsolved = [0]
 
     def checked(qp, sol, _seconds: float) -> None:
-        if sol.status not in OK_STATUSES or qp._solver is None:
+        if sol.status not in SOLVED_STATUSES or qp._solver is None:
             return
         lam = qp._last_lam
         px = qp.px_base + lam * qp.px_hess if lam > 0 else qp.px_base
@@ -542,22 +543,10 @@ def run(args: argparse.Namespace) -> int:
     result['quick'] = bool(args.quick)
     result['wall_s'] = time.perf_counter() - tic
     if args.json:
-        print(json.dumps(_json_ready(result)))
+        print(json.dumps(json_ready(result)))
     else:
         print(report(result))
     return 0
-
-
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.generic):
-        return _json_ready(value.item())
-    return value
 
 
 def report(r: dict[str, Any]) -> str:

@@ -514,7 +514,7 @@ def _versions() -> dict[str, str]:
 
 def batch_settings(args: argparse.Namespace) -> dict[str, Any]:
     """Return what must be the same for every row of one DIR (checked when resuming)."""
-    from legible_nav.cli import parse_overrides
+    from legible_nav.sim.policies import parse_overrides
     from legible_nav.sim.scenarios import load_scenario_file
     scenario = None
     if args.scenario_file:
@@ -563,7 +563,7 @@ def write_config(out: Path, settings: dict[str, Any], specs: list[RunSpec],
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    from legible_nav.cli import json_ready
+    from legible_nav.evaluation.store import json_ready
     tmp = path.with_suffix('.tmp')
     tmp.write_text(json.dumps(json_ready(data), indent=2, sort_keys=False) + '\n')
     os.replace(tmp, path)

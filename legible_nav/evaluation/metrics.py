@@ -12,8 +12,8 @@ import math
 from typing import Any
 
 from legible_nav.core import dynamics
+from legible_nav.core.inconvenience import convenience, goal_vector
 from legible_nav.core.params import AgentCost
-from legible_nav.core.qp import convenience
 from legible_nav.core.scp import goal_heading_near
 import numpy as np
 
@@ -124,7 +124,7 @@ def solo_convenience(start: tuple, goal: tuple, steps: int, dt: float) -> float:
     noise, exact dynamics: the yardstick every agent's realised inconvenience is measured
     against, whatever method drove it.
     """
-    from legible_nav.core.types import Observation
+    from legible_nav.core.datatypes import Observation
     from legible_nav.core.params import method_preset
     from legible_nav.core.planner import Planner
     planner = Planner(method_preset('ours'), name='solo')
@@ -137,7 +137,7 @@ def solo_convenience(start: tuple, goal: tuple, steps: int, dt: float) -> float:
         x = np.array(dynamics.step_scalar(x, u, dt))
         states.append(x)
     g = goal_heading_near(np.array(goal), np.array(start, float))
-    g4 = np.array([g[0], g[1], g[2], 0.0])
+    g4 = goal_vector(g)
     return convenience(np.array(states), g4, AgentCost().inconvenience_weights)
 
 
@@ -151,7 +151,7 @@ def realised_inconvenience(states: np.ndarray, goal: np.ndarray, dt: float) -> f
     """
     x0 = states[0]
     g = goal_heading_near(np.asarray(goal, float), x0)
-    g4 = np.array([g[0], g[1], g[2], 0.0])
+    g4 = goal_vector(g)
     c_exec = convenience(states, g4, AgentCost().inconvenience_weights)
     c_solo = solo_convenience(tuple(float(v) for v in x0), tuple(float(v) for v in g),
                               len(states) - 1, float(dt))

@@ -19,8 +19,9 @@ import time
 from typing import Any
 
 from legible_nav.core import dynamics
+from legible_nav.core.datatypes import Observation, QPStat
 from legible_nav.core.ibr import IBRSolver
-from legible_nav.core.types import Observation, QPStat
+from legible_nav.core.inconvenience import goal_vector
 from legible_nav.core.params import AgentCost, Limits, PlannerParams, SolverSettings
 from legible_nav.core.planner import Planner
 from legible_nav.core.scp import SCPAgent, SolveLog, Trajectory
@@ -189,7 +190,7 @@ class _ReferenceProblem:
             p['wall_n'].value = walls[:, :2]
             p['wall_b'].value = walls[:, 2]
         if self.budget:
-            p['goal4'].value = np.array([goal[0], goal[1], goal[2], 0.0])
+            p['goal4'].value = goal_vector(goal)
             p['budget'].value = float(budget)
         cp = _cvxpy()
         try:

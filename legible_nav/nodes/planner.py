@@ -25,11 +25,12 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from legible_nav.core.types import Observation, PlanResult
+from legible_nav.core.datatypes import Observation, PlanResult
+from legible_nav.core.params import AgentCost, method_preset, PlannerParams
+from legible_nav.core.prediction import inferred_goal
+from legible_nav.core.safety import braking_control
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.node_tools import check_range, declare, quiet_after_shutdown, Throttle
-from legible_nav.core.params import AgentCost, method_preset, PlannerParams
-from legible_nav.core.planner import braking_control, inferred_goal
 from legible_nav.sim.policies import make_robot_policy, ROBOT_METHODS
 from nav_msgs.msg import Odometry, Path
 import numpy as np

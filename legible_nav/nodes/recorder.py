@@ -15,7 +15,7 @@ SIGINT and SIGTERM close the bag (MCAP summary + ``metadata.yaml``); the node lo
 path and per-topic message counts. A SIGKILL (or a crash, or power loss) loses what came
 after the last flushed chunk: up to ``flush_period`` plus the 0.25 s flush check (measured:
 0.40-1.09 s of messages lost with the default 1 s), and leaves no ``metadata.yaml``;
-``python -m legible_nav bag recover DIR`` (or ``python -m legible_nav.recording.rosbag recover DIR``)
+``python -m legible_nav bag recover DIR``
 copies every complete message into a closed bag ``DIR_recovered`` with its
 ``metadata.yaml`` (the killed directory is left as it was). See docs/reliability.md.
 
@@ -32,8 +32,8 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-from legible_nav.recording import rosbag as bags
 from legible_nav.nodes.node_tools import check_range, declare
+from legible_nav.recording import rosbag as bags
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import NameValidationException
 from rclpy.node import Node

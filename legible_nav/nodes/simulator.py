@@ -18,7 +18,7 @@ Two modes:
   the same state after ``lockstep_timeout``.
 
 When the episode ends (``duration``, or every agent at its goal) the node logs the metrics
-(``legible_nav.evaluation.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
+(``evaluation.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
 publishes them as JSON on ``episode/metrics`` (std_msgs/String, latched), writes them to
 ``metrics_file`` and, with ``exit_when_done``, exits.
 """
@@ -411,7 +411,7 @@ class SimulatorNode(Node):
 
     def episode_metrics(self) -> dict[str, Any]:
         """Return the metrics of the episode so far, in the ``episode --json`` schema."""
-        from legible_nav.cli import json_ready
+        from legible_nav.evaluation.store import json_ready
         from legible_nav.evaluation.metrics import episode_metrics, timing_stats
 
         diag = self.planner_diag or {}

@@ -2,8 +2,8 @@
 ``python -m legible_nav bag-metrics BAG [--json] [--plot out.png]``: metrics from a bag.
 
 Reads a rosbag2 directory (ours from the ``recorder``, or ``ros2 bag record`` of the same
-topics) with ``legible_nav.recording.rosbag`` (no ROS needed), rebuilds the trajectories and computes
-the metrics of ``legible_nav.evaluation.metrics.episode_metrics``, the schema of ``episode --json``.
+topics) with ``recording.rosbag`` (no ROS needed), rebuilds the trajectories and computes
+the metrics of ``evaluation.metrics.episode_metrics``, the schema of ``episode --json``.
 
 What is read:
 - the robot from ``odom`` (nav_msgs/Odometry: pose, forward speed = twist.linear.x);
@@ -235,7 +235,7 @@ def _planner_diagnostics(contents) -> dict[str, str]:
 def bag_metrics(path: str | Path, namespace: str = '', humans: list[str] | None = None
                 ) -> tuple[dict[str, Any], Any, list[str]]:
     """(metrics in the ``episode --json`` schema, the EpisodeResult, notes) of a bag."""
-    from legible_nav.cli import json_ready
+    from legible_nav.evaluation.store import json_ready
     from legible_nav.evaluation.metrics import episode_metrics
 
     result, recorded, diag, notes = episode_from_bag(path, namespace, humans)

@@ -20,7 +20,7 @@ writer therefore closes the pending chunk and flushes the file to the OS every
 was written; only a power cut or kernel crash could lose more, which fsync would address).
 A bag whose writer was killed has no MCAP footer and no ``metadata.yaml``; rosbags refuses
 such a file, the streaming MCAP reader reads its complete chunks, and ``recover_bag`` copies
-every complete chunk into a new, closed bag (``python -m legible_nav.recording.rosbag recover DIR``).
+every complete chunk into a new, closed bag (``python -m legible_nav bag recover DIR``).
 
 Reading (``read_bag``) opens ours or any ``ros2 bag record`` directory (MCAP or sqlite3,
 format versions 1-9) and decodes each topic with the definitions embedded in the bag, or the
@@ -373,7 +373,7 @@ def _open_reader(path: Path) -> Reader:
         raise BagError(f'bag {path} does not exist')
     if path.is_dir() and not (path / 'metadata.yaml').exists():
         raise BagError(f'{path} has no metadata.yaml: not a closed rosbag2 directory (was the '
-                       f'recorder killed? try: python -m legible_nav.recording.rosbag recover {path})')
+                       f'recorder killed? try: python -m legible_nav bag recover {path})')
     try:
         reader = Reader(path)
         reader.open()
@@ -638,7 +638,7 @@ def _print_info(path: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m legible_nav.recording.rosbag info BAG`` / ``recover BAG [-o OUT]``."""
+    """``python -m legible_nav bag info BAG`` / ``recover BAG [-o OUT]``."""
     parser = argparse.ArgumentParser(prog='python -m legible_nav.recording.rosbag',
                                      description='Inspect or recover rosbag2 directories.')
     sub = parser.add_subparsers(dest='command', required=True)

@@ -1,13 +1,14 @@
 """
 Soak-run helpers for ``scripts/soak.sh`` (no ROS: /proc and an MCAP reader only).
 
-- ``python -m legible_nav.recording.soak sample PIDFILE CSV [--interval S]``: every S seconds append
-  ``time_s,name,pid,rss_kb`` for each live ``name pid`` line of PIDFILE (re-read each time,
-  so processes started later, e.g. one simulator per episode, are sampled too); ends when
-  PIDFILE disappears.
-- ``python -m legible_nav.recording.soak report CSV BAG [--episodes FILE]``: one JSON object with the
-  planner's planning-time statistics and deadline overruns (its last ``/diagnostics`` in the
-  bag) and, per process, the RSS at minute 1 and at the end and the growth between them.
+- ``python -m legible_nav.recording.soak sample PIDFILE CSV [--interval S]``: every S seconds
+  append ``time_s,name,pid,rss_kb`` for each live ``name pid`` line of PIDFILE (re-read each
+  time, so processes started later, e.g. one simulator per episode, are sampled too); ends
+  when PIDFILE disappears.
+- ``python -m legible_nav.recording.soak report CSV BAG [--episodes FILE]``: one JSON object
+  with the planner's planning-time statistics and deadline overruns (its last
+  ``/diagnostics`` in the bag) and, per process, the RSS at minute 1 and at the end and the
+  growth between them.
 """
 
 from __future__ import annotations
@@ -153,7 +154,8 @@ def report(rss_csv: Path, bag_dir: Path, episodes: Path | None = None) -> dict[s
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``sample`` or ``report``."""
-    parser = argparse.ArgumentParser(prog='python -m legible_nav.recording.soak', description=__doc__,
+    parser = argparse.ArgumentParser(prog='python -m legible_nav.recording.soak',
+                                     description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest='command', required=True)
     s = sub.add_parser('sample', help='sample VmRSS of the processes in a pid file')

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from legible_nav.core.types import Observation
+from legible_nav.core.datatypes import Observation
 from legible_nav.core.params import HUMAN_PLANNER_MODELS, human_preset
 from legible_nav.core.planner import Planner
 import numpy as np

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from legible_nav.core.types import RobotPolicy
+from legible_nav.core.datatypes import RobotPolicy
 from legible_nav.core.params import method_preset, METHODS, with_overrides
 from legible_nav.core.planner import Planner
+import yaml
 
 
 ROBOT_METHODS = METHODS + ('sfm', 'hj')
@@ -31,3 +32,14 @@ def make_robot_policy(method: str, overrides: dict[str, Any] | None = None) -> R
         from legible_nav.baselines.hj import HJParams, HJPolicy
         return HJPolicy(HJParams(**(overrides or {})))
     raise ValueError(f'unknown method {method!r}; choose one of {ROBOT_METHODS}')
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """KEY=VALUE strings to a dict with YAML-typed values."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition('=')
+        if not sep:
+            raise ValueError(f'--set takes KEY=VALUE, got {item!r}')
+        out[key.strip()] = yaml.safe_load(value)
+    return out

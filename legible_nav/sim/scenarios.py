@@ -24,8 +24,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from legible_nav.core.types import Wall
-import numpy as np
+from legible_nav.core.datatypes import Wall
 import yaml
 
 
@@ -186,8 +185,3 @@ def parse_scenario(spec: str) -> Scenario:
             raise ValueError(f'bad scenario {spec!r}: use head-on:K with K in 0..198') from None
         return head_on(index)
     return load_scenario_file(spec)
-
-
-def reference_head_on_states(csv_path: str | Path) -> np.ndarray:
-    """Rows [sx, sy, stheta, sv, gx, gy, gtheta, gv] of the reference CSV, in run order."""
-    return np.loadtxt(csv_path, delimiter=',', skiprows=1)[:, 1:]

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import time
 
 from legible_nav.core import dynamics
-from legible_nav.sim.humans import HumanPolicy, make_human
-from legible_nav.core.types import Observation, PlanResult, RobotPolicy
+from legible_nav.core.datatypes import Observation, PlanResult, RobotPolicy
 from legible_nav.core.params import Limits
+from legible_nav.sim.humans import HumanPolicy, make_human
 from legible_nav.sim.scenarios import Scenario
 import numpy as np
 

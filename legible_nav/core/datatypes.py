@@ -13,6 +13,10 @@ from typing import Protocol
 import numpy as np
 
 
+# The OSQP statuses whose answer the planner uses; any other status is a failed solve.
+SOLVED_STATUSES = ('solved', 'solved inaccurate')
+
+
 @dataclass(frozen=True)
 class Wall:
     """A straight wall: the infinite line through p1 and p2; agents keep to free_side."""
@@ -92,7 +96,7 @@ class PlanDiagnostics:
     @property
     def qp_failures(self) -> int:
         """Count the solves OSQP did not finish as solved."""
-        return sum(1 for s in self.qp_stats if s.status not in ('solved', 'solved inaccurate'))
+        return sum(1 for s in self.qp_stats if s.status not in SOLVED_STATUSES)
 
 
 @dataclass
