@@ -16,8 +16,9 @@ planner for good.
 
 import math
 
-from legible_nav.core import dynamics
+from legible_nav.core import deadline, dynamics
 from legible_nav.core.datatypes import Observation, Wall
+from legible_nav.core.deadline import Deadline
 from legible_nav.core.params import Limits, method_preset, with_overrides
 from legible_nav.core.planner import Planner
 import numpy as np
@@ -224,6 +225,49 @@ def test_past_deadline_runs_only_the_robots_own_solves():
     guess = result.human_states[0]
     assert np.allclose(guess[:, 1], 0.3, atol=1e-9)
     assert np.allclose(guess[:, 0], 6.0 - 1.0 * DT * np.arange(N + 1), atol=1e-9)
+
+
+def test_without_a_limit_no_deadline_decision_reads_the_clock(monkeypatch):
+    def no_clock():
+        raise AssertionError('the clock was read')
+
+    monkeypatch.setattr(deadline.time, 'perf_counter', no_clock)
+    unlimited = Deadline(0.0)
+    unlimited.start(5.0)
+    assert unlimited.end is None
+    assert unlimited.fits(1e9, 1e9) and unlimited.fits_before_ego_follower(1e9)
+    assert unlimited.response_fits(3) and unlimited.fits_again(0.0)
+
+
+def test_a_solve_fits_when_clock_plus_expected_plus_reserve_is_at_most_the_deadline(
+        monkeypatch):
+    monkeypatch.setattr(deadline.time, 'perf_counter', lambda: 8.0)
+    timed = Deadline(1000.0)
+    timed.after_ibr_s = 0.5
+    timed.start(8.0)
+    assert timed.end == 8.5          # the step's limit less the last step's work after IBR
+    assert timed.fits(0.25, 0.25) and not timed.fits(0.25, 0.5)
+    timed.ego_follower_s = 0.25      # kept in reserve for the ego's first follower solve
+    assert timed.fits_before_ego_follower(0.25) and not timed.fits_before_ego_follower(0.5)
+    # a response is expected to take the longer of its last and the ego's last solve
+    timed.other_follower_s = {0: 0.5, 1: 0.75}
+    assert timed.response_fits(0) and not timed.response_fits(1) and timed.response_fits(2)
+    timed.ego_follower_s = 0.75
+    assert not timed.response_fits(0)
+    # another IBR round fits when one more of the last round's length does
+    assert timed.fits_again(7.5) and not timed.fits_again(7.25)
+
+
+def test_planner_keeps_each_kind_of_solve_duration_and_reset_forgets_the_solves():
+    planner = Planner(with_overrides(method_preset('ours'), {'max_planning_ms': 1e6}))
+    planner.plan(crowd_obs())
+    timed = planner.deadline
+    assert timed.ideals_s > 0 and timed.ego_follower_s > 0 and timed.after_ibr_s > 0
+    assert sorted(timed.other_follower_s) == [0, 1, 2, 3]
+    after_ibr = timed.after_ibr_s
+    planner.reset()
+    assert (timed.ideals_s, timed.ego_follower_s, timed.other_follower_s) == (0.0, 0.0, {})
+    assert timed.after_ibr_s == after_ibr
 
 
 def test_generous_deadline_changes_nothing():

@@ -6,7 +6,8 @@ budget and initialises IBR, paper "IBR initialization"), then K rounds in which 
 agent answers the others' latest plans and each modelled agent answers the ego's and the
 other modelled agents' latest plans (Gauss-Seidel order). With ``respond=False`` (the OC
 method) the others keep their ideal plans. Peripheral agents are constant-velocity
-predictions every agent avoids but nobody models as responding.
+predictions every agent avoids but nobody models as responding. Under a deadline
+(``deadline.Deadline``) solves that would not fit are left out.
 """
 
 from __future__ import annotations
@@ -15,11 +16,25 @@ from dataclasses import dataclass, field
 import time
 
 from legible_nav.core.conditioning import nearer_far_agents
+from legible_nav.core.deadline import Deadline
 from legible_nav.core.inconvenience import inconvenience_budget, relative_inconvenience
 from legible_nav.core.params import PlannerParams
 from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
                                   straight_line_guess, Trajectory)
 import numpy as np
+
+
+@dataclass(eq=False)
+class IBRProblem:
+    """One MPC step's input to IBR: the ego, the agents it models, what everyone avoids."""
+
+    x0: np.ndarray               # (4,) the ego's state
+    goal: np.ndarray             # (3,) the ego's goal
+    other_states: np.ndarray     # (H, 4) modelled agents
+    other_goals: np.ndarray      # (H, 3)
+    peripheral: np.ndarray       # (P, N+1, 2) predicted positions of peripheral agents
+    ego_walls: np.ndarray        # (W, 3) half-plane rows for the ego
+    other_walls: np.ndarray      # (W, 3) half-plane rows for the modelled agents
 
 
 @dataclass
@@ -48,9 +63,6 @@ class IBRSolver:
         self.ego_opt = self._optimizer(name, params.ego)
         self.other_opts: list[AgentOptimizer] = []
         self.ideals = self._side_by_side_ideals()
-        self._ego_follower_s = 0.0       # last robot follower solve (s): deadline reserve
-        self._other_follower_s: dict[int, float] = {}    # last follower solve per human (s)
-        self._ideals_s = 0.0             # last side-by-side ideal solve (s)
 
     def _optimizer(self, name: str, cost) -> AgentOptimizer:
         p = self.params
@@ -75,71 +87,39 @@ class IBRSolver:
         self.other_opts = []
         if self.ideals is not None:
             self.ideals.reset()
-        self._ego_follower_s = 0.0
-        self._other_follower_s = {}
-        self._ideals_s = 0.0
 
     def solve(self, x0: np.ndarray, goal: np.ndarray, other_states: np.ndarray,
               other_goals: np.ndarray, peripheral: np.ndarray, ego_walls: np.ndarray,
-              other_walls: np.ndarray, deadline: float | None = None) -> IBRResult:
+              other_walls: np.ndarray, deadline: Deadline | None = None) -> IBRResult:
+        """Run one IBR step on the arrays of an ``IBRProblem`` (see ``solve_problem``)."""
+        return self.solve_problem(IBRProblem(x0, goal, other_states, other_goals, peripheral,
+                                             ego_walls, other_walls), deadline)
+
+    def solve_problem(self, problem: IBRProblem, deadline: Deadline | None = None
+                      ) -> IBRResult:
         """
         Run one IBR step.
 
-        x0 (4,), goal (3,); other_states (H, 4), other_goals (H, 3); peripheral (P, N+1, 2)
-        predicted positions; *_walls (W, 3) half-plane rows for the ego and the others;
-        deadline: a ``time.perf_counter()`` value. The ego's ideal and its first follower
-        solve always run; every other solve starts only when its expected duration (the
-        last one of its kind) fits before the deadline, keeping time for the ego's first
-        follower solve. All agents' ideal problems are solved side by side (one QP per SCP
-        iteration, ``SideBySideIdeals``) when that fits, else the ego's alone first. A human
-        whose ideal is skipped keeps its straight-line guess (it walks on toward its goal)
-        and does not respond in this step.
+        deadline: None (no limit) or the step's ``Deadline``, which also keeps the last
+        duration of each kind of solve. The ego's ideal and its first follower solve always
+        run; every other solve starts only when its expected duration fits before the
+        deadline, keeping time for the ego's first follower solve (``_ideals``,
+        ``_round``). A human whose ideal is skipped keeps its straight-line guess (it walks
+        on toward its goal) and does not respond in this step.
         """
         p = self.params
-        n_h = len(other_states)
-        while len(self.other_opts) < n_h:
+        if deadline is None:
+            deadline = Deadline()     # no limit: no decision reads the clock
+        while len(self.other_opts) < len(problem.other_states):
             self.other_opts.append(
                 self._optimizer(f'{self.name}_model_{len(self.other_opts)}', p.other))
         log = SolveLog()
-        n_steps, dt = p.horizon, p.dt
-        omega_max = p.limits.omega_max
-
-        def fits(expected: float, reserve: float = 0.0) -> bool:
-            return deadline is None or time.perf_counter() + expected + reserve <= deadline
-
-        ego_guess = straight_line_guess(x0, goal, n_steps, dt, omega_max)
-        guesses = [straight_line_guess(other_states[i], other_goals[i], n_steps, dt, omega_max)
-                   for i in range(n_h)]
-        together = None
-        if n_h and self.ideals is not None and fits(self._ideals_s, self._ego_follower_s):
-            # All ideal problems side by side (one QP per SCP iteration); should one fail,
-            # each is solved alone below.
-            tic = time.perf_counter()
-            together = self.ideals.solve(
-                [self.name] + [opt.name for opt in self.other_opts[:n_h]],
-                np.concatenate([x0[None], other_states]),
-                np.concatenate([goal[None], other_goals]),
-                np.stack([ego_walls] + [other_walls] * n_h), [ego_guess] + guesses, log)
-            self._ideals_s = time.perf_counter() - tic
-        guessed: set[int] = set()
-        if together is not None:
-            ego_ideal, ideals = together[0], together[1:]
-        else:
-            tic = time.perf_counter()
-            ego_ideal = self.ego_opt.solve_ideal(x0, goal, ego_walls, ego_guess, log)
-            ideal_s = time.perf_counter() - tic
-            ideals = []
-            for i in range(n_h):
-                if fits(ideal_s, self._ego_follower_s):
-                    ideals.append(self.other_opts[i].solve_ideal(
-                        other_states[i], other_goals[i], other_walls, guesses[i], log))
-                else:
-                    ideals.append(guesses[i])
-                    guessed.add(i)
-        budgets = [inconvenience_budget(p.ego.budget, ego_ideal.states, goal,
+        ego_ideal, ideals, guessed = self._ideals(problem, deadline, log)
+        budgets = [inconvenience_budget(p.ego.budget, ego_ideal.states, problem.goal,
                                         p.ego.inconvenience_weights)]
-        budgets += [inconvenience_budget(p.other.budget, ideals[i].states, other_goals[i],
-                                         p.other.inconvenience_weights) for i in range(n_h)]
+        budgets += [inconvenience_budget(p.other.budget, ideal.states, other_goal,
+                                         p.other.inconvenience_weights)
+                    for ideal, other_goal in zip(ideals, problem.other_goals)]
 
         ego = ego_ideal
         others = list(ideals)
@@ -148,35 +128,14 @@ class IBRSolver:
         skipped_responses = 0
         round_start = time.perf_counter()
         for k in range(p.ibr_rounds):
-            if deadline is not None and k > 0:
-                last_round = time.perf_counter() - round_start
-                if time.perf_counter() + last_round > deadline:
-                    deadline_hit = True
-                    break
+            if k > 0 and not deadline.fits_again(round_start):
+                deadline_hit = True
+                break
             round_start = time.perf_counter()
             previous = [ego.states] + [o.states for o in others]
-            fixed = np.stack([o.states[:, :2] for o in others] + list(peripheral), 0) \
-                if (n_h or len(peripheral)) else np.zeros((0, n_steps + 1, 2))
-            fixed = nearer_far_agents(fixed, ego.states[:, :2])     # well-scaled rows
-            tic = time.perf_counter()
-            ego = self.ego_opt.solve_follower(x0, goal, ego_walls, fixed, ego, budgets[0], log)
-            self._ego_follower_s = time.perf_counter() - tic
-            if p.respond:
-                for i in range(n_h):
-                    expected = max(self._ego_follower_s, self._other_follower_s.get(i, 0.0))
-                    if i in guessed or not fits(expected):
-                        skipped_responses += 1
-                        deadline_hit = True
-                        continue
-                    tic = time.perf_counter()
-                    fixed_i = [ego.states[:, :2]] + [others[j].states[:, :2]
-                                                     for j in range(n_h) if j != i]
-                    fixed_i = nearer_far_agents(np.stack(fixed_i + list(peripheral), 0),
-                                                others[i].states[:, :2])
-                    others[i] = self.other_opts[i].solve_follower(
-                        other_states[i], other_goals[i], other_walls, fixed_i, others[i],
-                        budgets[i + 1], log)
-                    self._other_follower_s[i] = time.perf_counter() - tic
+            ego, skipped = self._round(problem, ego, others, budgets, guessed, deadline, log)
+            skipped_responses += skipped
+            deadline_hit = deadline_hit or skipped > 0
             rounds = k + 1
             if p.ibr_tolerance > 0:
                 now = [ego.states] + [o.states for o in others]
@@ -185,13 +144,104 @@ class IBRSolver:
                 if moved < p.ibr_tolerance:
                     break
 
-        goals = [goal] + [other_goals[i] for i in range(n_h)]
+        return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
+                         budgets=budgets,
+                         inconvenience=self._inconvenience(problem, ego, others, ego_ideal,
+                                                           ideals),
+                         rounds=rounds, log=log, deadline_hit=deadline_hit,
+                         skipped_ideals=len(guessed), skipped_responses=skipped_responses)
+
+    def _ideals(self, problem: IBRProblem, deadline: Deadline, log: SolveLog
+                ) -> tuple[Trajectory, list[Trajectory], set[int]]:
+        """
+        Return the ego's ideal plan, the modelled agents' and which of theirs are guesses.
+
+        All ideal problems are solved side by side (one QP per SCP iteration,
+        ``SideBySideIdeals``) when that fits before the deadline; otherwise, or should that
+        solve fail, the ego's alone first and then each modelled agent's while one more
+        solve as long as the ego's fits; the others keep their straight-line guesses.
+        """
+        p = self.params
+        n_h = len(problem.other_states)
+        n_steps, dt = p.horizon, p.dt
+        omega_max = p.limits.omega_max
+        ego_guess = straight_line_guess(problem.x0, problem.goal, n_steps, dt, omega_max)
+        guesses = [straight_line_guess(problem.other_states[i], problem.other_goals[i],
+                                       n_steps, dt, omega_max) for i in range(n_h)]
+        if n_h and self.ideals is not None and \
+                deadline.fits_before_ego_follower(deadline.ideals_s):
+            tic = time.perf_counter()
+            together = self.ideals.solve(
+                [self.name] + [opt.name for opt in self.other_opts[:n_h]],
+                np.concatenate([problem.x0[None], problem.other_states]),
+                np.concatenate([problem.goal[None], problem.other_goals]),
+                np.stack([problem.ego_walls] + [problem.other_walls] * n_h),
+                [ego_guess] + guesses, log)
+            deadline.ideals_s = time.perf_counter() - tic
+            if together is not None:
+                return together[0], together[1:], set()
+        tic = time.perf_counter()
+        ego_ideal = self.ego_opt.solve_ideal(problem.x0, problem.goal, problem.ego_walls,
+                                             ego_guess, log)
+        ideal_s = time.perf_counter() - tic
+        ideals = []
+        guessed: set[int] = set()
+        for i in range(n_h):
+            if deadline.fits_before_ego_follower(ideal_s):
+                ideals.append(self.other_opts[i].solve_ideal(
+                    problem.other_states[i], problem.other_goals[i], problem.other_walls,
+                    guesses[i], log))
+            else:
+                ideals.append(guesses[i])
+                guessed.add(i)
+        return ego_ideal, ideals, guessed
+
+    def _round(self, problem: IBRProblem, ego: Trajectory, others: list[Trajectory],
+               budgets: list[float | None], guessed: set[int], deadline: Deadline,
+               log: SolveLog) -> tuple[Trajectory, int]:
+        """
+        Run one IBR round: the ego's follower solve, then each modelled agent's response.
+
+        Each modelled agent answers the ego's new plan and the others' latest (Gauss-Seidel):
+        ``others`` is updated in place. Return the ego's new plan and how many responses
+        were skipped (guessed ideals, or a deadline they would not fit before).
+        """
+        p = self.params
+        n_h = len(others)
+        peripheral = problem.peripheral
+        fixed = np.stack([o.states[:, :2] for o in others] + list(peripheral), 0) \
+            if (n_h or len(peripheral)) else np.zeros((0, p.horizon + 1, 2))
+        fixed = nearer_far_agents(fixed, ego.states[:, :2])     # well-scaled rows
+        tic = time.perf_counter()
+        ego = self.ego_opt.solve_follower(problem.x0, problem.goal, problem.ego_walls, fixed,
+                                          ego, budgets[0], log)
+        deadline.ego_follower_s = time.perf_counter() - tic
+        skipped = 0
+        if not p.respond:
+            return ego, skipped
+        for i in range(n_h):
+            if i in guessed or not deadline.response_fits(i):
+                skipped += 1
+                continue
+            tic = time.perf_counter()
+            fixed_i = [ego.states[:, :2]] + [others[j].states[:, :2]
+                                             for j in range(n_h) if j != i]
+            fixed_i = nearer_far_agents(np.stack(fixed_i + list(peripheral), 0),
+                                        others[i].states[:, :2])
+            others[i] = self.other_opts[i].solve_follower(
+                problem.other_states[i], problem.other_goals[i], problem.other_walls,
+                fixed_i, others[i], budgets[i + 1], log)
+            deadline.other_follower_s[i] = time.perf_counter() - tic
+        return ego, skipped
+
+    def _inconvenience(self, problem: IBRProblem, ego: Trajectory, others: list[Trajectory],
+                       ego_ideal: Trajectory, ideals: list[Trajectory]) -> list[float]:
+        """Return each agent's relative inconvenience of its plan (ego first)."""
+        p = self.params
+        n_h = len(others)
+        goals = [problem.goal] + [problem.other_goals[i] for i in range(n_h)]
         plans = [ego] + others
         ideal_all = [ego_ideal] + ideals
         weights = [p.ego.inconvenience_weights] + [p.other.inconvenience_weights] * n_h
-        incon = [relative_inconvenience(plan.states, ideal.states, g, w)
-                 for plan, ideal, g, w in zip(plans, ideal_all, goals, weights)]
-        return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
-                         budgets=budgets, inconvenience=incon, rounds=rounds, log=log,
-                         deadline_hit=deadline_hit, skipped_ideals=len(guessed),
-                         skipped_responses=skipped_responses)
+        return [relative_inconvenience(plan.states, ideal.states, g, w)
+                for plan, ideal, g, w in zip(plans, ideal_all, goals, weights)]

@@ -15,13 +15,19 @@ from legible_nav.core import dynamics
 from legible_nav.core.conditioning import PlanningFrame, validate_observation
 from legible_nav.core.datatypes import (Observation, PlanDiagnostics, PlanResult,
                                         SOLVED_STATUSES)
-from legible_nav.core.ibr import IBRSolver
+from legible_nav.core.deadline import Deadline
+from legible_nav.core.ibr import IBRProblem, IBRResult, IBRSolver
 from legible_nav.core.params import method_preset, PlannerParams
 from legible_nav.core.prediction import constant_velocity_positions, inferred_goal
 from legible_nav.core.qp import wall_rows
 from legible_nav.core.safety import braking_controls, SafetyLayer
-from legible_nav.core.scp import goal_heading_near
+from legible_nav.core.scp import goal_heading_near, Trajectory
 import numpy as np
+
+
+def _joined(message: str, more: str) -> str:
+    """Append ``more`` to a diagnostics message, '; '-separated."""
+    return (message + '; ' if message else '') + more
 
 
 class Planner:
@@ -32,13 +38,14 @@ class Planner:
         self.name = name
         self.ibr = IBRSolver(self.params, name)
         self.safety = SafetyLayer(self.params, name) if self.params.safety.enabled else None
+        self.deadline = Deadline(self.params.max_planning_ms)
         self._previous: PlanResult | None = None
         self._shift = 0
-        self._after_ibr_s = 0.0     # last step's work after IBR (s), kept out of its deadline
 
     def reset(self) -> None:
         """Forget warm starts and the previous plan."""
         self.ibr.reset()
+        self.deadline.reset()
         if self.safety is not None:
             self.safety.reset()
         self._previous = None
@@ -50,7 +57,36 @@ class Planner:
         validate_observation(obs)
         # Robot-centred, wrapped headings: the same problem, well scaled (conditioning.py).
         frame = PlanningFrame(obs)
-        obs = frame.local()
+        problem = self._problem(frame.local())
+        p = self.params
+        self.deadline.start(start)
+        result = self.ibr.solve_problem(problem, self.deadline)
+        ibr_done = time.perf_counter()
+        diag = self._diagnostics(result)
+        ego = result.ego
+        if self.safety is not None and ego.ok:
+            ego, report = self.safety.apply(problem.x0, problem.goal, ego, problem.other_states,
+                                            [o.states for o in result.others],
+                                            problem.peripheral, problem.ego_walls, result.log)
+            diag.safety = report.action
+            if report.action != 'clear':
+                diag.message = _joined(diag.message, report.message())
+            diag.osqp_ms = sum(s.solve_ms for s in diag.qp_stats)
+        if ego.ok and np.all(np.isfinite(ego.controls)):
+            out = self._planned(ego, diag, [o.states for o in result.others])
+        else:
+            out = self._fallback(problem.x0, diag, [o.states for o in result.others])
+        frame.restore(out)
+        end = time.perf_counter()
+        diag.planning_ms = 1e3 * (end - start)
+        self.deadline.after_ibr_s = end - ibr_done
+        if 0 < p.max_planning_ms < diag.planning_ms:
+            diag.message = _joined(diag.message, f'over the {p.max_planning_ms:g} ms deadline: '
+                                                 f'{diag.planning_ms:.1f} ms')
+        return out
+
+    def _problem(self, obs: Observation) -> IBRProblem:
+        """Return IBR's input from an observation in the planning frame."""
         p = self.params
         x0 = obs.robot_state.copy()
         goal = goal_heading_near(obs.robot_goal, x0)
@@ -63,11 +99,11 @@ class Planner:
         peripheral = constant_velocity_positions(obs.peripheral_states, p.horizon, p.dt)
         ego_walls = wall_rows(obs.walls, p.ego.collision_radius / 2)
         other_walls = wall_rows(obs.walls, p.other.collision_radius / 2)
-        deadline = start + p.max_planning_ms / 1e3 - self._after_ibr_s \
-            if p.max_planning_ms > 0 else None
-        result = self.ibr.solve(x0, goal, humans, human_goals, peripheral, ego_walls,
-                                other_walls, deadline)
-        ibr_done = time.perf_counter()
+        return IBRProblem(x0, goal, humans, human_goals, peripheral, ego_walls, other_walls)
+
+    def _diagnostics(self, result: IBRResult) -> PlanDiagnostics:
+        """Return what IBR did: its solves, rounds, inconvenience, and what the deadline left."""
+        p = self.params
         diag = PlanDiagnostics(
             qp_stats=result.log.stats, ibr_rounds=result.rounds,
             inconvenience={self.name: float(result.inconvenience[0]),
@@ -81,34 +117,20 @@ class Planner:
                 diag.message += (f' ({result.skipped_ideals} human ideal(s) left as '
                                  f'straight-line guesses, {result.skipped_responses} human '
                                  f'response(s) skipped)')
-        ego = result.ego
-        if self.safety is not None and ego.ok:
-            ego, report = self.safety.apply(x0, goal, ego, humans,
-                                            [o.states for o in result.others], peripheral,
-                                            ego_walls, result.log)
-            diag.safety = report.action
-            if report.action != 'clear':
-                diag.message = (diag.message + '; ' if diag.message else '') + report.message()
-            diag.osqp_ms = sum(s.solve_ms for s in diag.qp_stats)
+        return diag
+
+    def _planned(self, ego: Trajectory, diag: PlanDiagnostics,
+                 human_states: list[np.ndarray]) -> PlanResult:
+        """Return the robot's plan (its first control clipped) and keep it for a fallback."""
+        p = self.params
         lim = p.limits
-        if ego.ok and np.all(np.isfinite(ego.controls)):
-            control = dynamics.clip_control(ego.controls[0], lim.omega_max, lim.accel_max)
-            # OSQP meets the control box only to its tolerance (~1e-6): clip the whole plan.
-            box = np.array([lim.omega_max, lim.accel_max])
-            out = PlanResult(control=control, robot_states=ego.states,
-                             robot_controls=np.clip(ego.controls, -box, box),
-                             human_states=[o.states for o in result.others],
-                             diagnostics=diag, dt=p.dt)
-            self._previous, self._shift = out, 0
-        else:
-            out = self._fallback(x0, diag, [o.states for o in result.others])
-        frame.restore(out)
-        end = time.perf_counter()
-        diag.planning_ms = 1e3 * (end - start)
-        self._after_ibr_s = end - ibr_done
-        if 0 < p.max_planning_ms < diag.planning_ms:
-            diag.message = (diag.message + '; ' if diag.message else '') + \
-                f'over the {p.max_planning_ms:g} ms deadline: {diag.planning_ms:.1f} ms'
+        control = dynamics.clip_control(ego.controls[0], lim.omega_max, lim.accel_max)
+        # OSQP meets the control box only to its tolerance (~1e-6): clip the whole plan.
+        box = np.array([lim.omega_max, lim.accel_max])
+        out = PlanResult(control=control, robot_states=ego.states,
+                         robot_controls=np.clip(ego.controls, -box, box),
+                         human_states=human_states, diagnostics=diag, dt=p.dt)
+        self._previous, self._shift = out, 0
         return out
 
     def _fallback(self, x0: np.ndarray, diag: PlanDiagnostics,
@@ -128,8 +150,8 @@ class Planner:
         controls[0] = dynamics.clip_control(controls[0], lim.omega_max, lim.accel_max)
         failed = [s.status for s in diag.qp_stats
                   if s.status not in SOLVED_STATUSES]
-        diag.message = (diag.message + '; ' if diag.message else '') + \
-            f'QP failed ({", ".join(sorted(set(failed))) or "non-finite plan"}): {diag.mode}'
+        reasons = ', '.join(sorted(set(failed))) or 'non-finite plan'
+        diag.message = _joined(diag.message, f'QP failed ({reasons}): {diag.mode}')
         states = dynamics.rollout(x0, controls, p.dt)
         return PlanResult(control=controls[0].copy(), robot_states=states,
                           robot_controls=controls, human_states=human_states,
