@@ -11,7 +11,10 @@ runs the IBR human's median PI is the same under Ours and under our fixed, speed
 (docs/results.md explains why); on these runs it is 4.8 vs 8.3 rad.
 """
 
-from legible_nav.evaluation import experiments
+from legible_nav.evaluation.batch import run_batch
+from legible_nav.evaluation.experiments import finish
+from legible_nav.evaluation.store import read_runs
+from legible_nav.evaluation.studies import plan_runs
 import numpy as np
 import pytest
 
@@ -24,16 +27,16 @@ def batch(tmp_path_factory):
     out = tmp_path_factory.mktemp('equity')
     settings = {'scenario': None, 'seed': 0, 'noise': 0.05, 'duration': None,
                 'robot_overrides': {}}
-    specs = experiments.plan_runs(['ours', 'sfm'], ['ibr'], RUNS, 0, settings)
-    stats = experiments.run_batch(out, specs, settings, jobs=2, progress=False)
+    specs = plan_runs(['ours', 'sfm'], ['ibr'], RUNS, 0, settings)
+    stats = run_batch(out, specs, settings, jobs=2, progress=False)
     assert not stats['errors'], stats['errors']
-    experiments.finish(out, figures=False)
+    finish(out, figures=False)
     return out
 
 
 @pytest.fixture(scope='module')
 def rows(batch):
-    return experiments.read_runs(batch / 'runs.csv')
+    return read_runs(batch / 'runs.csv')
 
 
 def column(rows, method: str, field: str) -> np.ndarray:

@@ -13,8 +13,9 @@ import subprocess
 import sys
 
 from legible_nav.cli import main
-from legible_nav.evaluation import experiments
 from legible_nav.evaluation.figures import expected_figures
+from legible_nav.evaluation.store import FIELDS, KEY_FIELDS
+from legible_nav.evaluation.trajectories import load_trajectories
 from legible_nav.sim.scenarios import load_scenario_file
 import numpy as np
 import pytest
@@ -37,7 +38,7 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 
 
 def keys(rows) -> list[tuple[str, ...]]:
-    return [tuple(r[k] for k in experiments.KEY_FIELDS) for r in rows]
+    return [tuple(r[k] for k in KEY_FIELDS) for r in rows]
 
 
 @pytest.fixture(scope='module')
@@ -54,7 +55,7 @@ def test_batch_writes_one_row_per_episode_with_every_metric(batch_dir):
     markup_rows = [r for r in rows if r['study'] == 'markup']
     assert len(main_rows) == 3 * 2 and len(markup_rows) == 3      # 3 markup values, 1 run
     assert len(set(keys(rows))) == len(rows)
-    assert tuple(rows[0].keys()) == experiments.FIELDS
+    assert tuple(rows[0].keys()) == FIELDS
     for r in main_rows:
         # Run i: head-on scenario i and noise seed 7 + i.
         assert r['scenario'] == f'head-on:{r["run"]}'
@@ -88,7 +89,7 @@ def test_batch_writes_config_summary_trajectories_and_every_figure(batch_dir):
     assert '## Markup study' in summary
     for name in expected_figures(['ours', 'oc'], ['ibr'], markup=True):
         assert (batch_dir / 'figures' / name).stat().st_size > 5000, name
-    trajs = experiments.load_trajectories(batch_dir)
+    trajs = load_trajectories(batch_dir)
     ours = trajs[('main', 'ours', '', 'ibr')]
     assert ours['runs'] == [0, 1, 2] and ours['seeds'] == [7, 8, 9]
     assert ours['robot_states'][0].shape == (11, 4)

@@ -1,7 +1,7 @@
 """
 The paper's figures from a batch directory (matplotlib, Agg backend).
 
-Drawn from runs.csv rows and the stored trajectories (``experiments.load_trajectories``), so
+Drawn from runs.csv rows and the stored trajectories (``trajectories.load_trajectories``), so
 they can be redrawn without rerunning (``experiment --out DIR --redraw``):
 
 - ``fig4_trajectories_<human>.png``: one panel per method, the same representative run (the
@@ -10,7 +10,7 @@ they can be redrawn without rerunning (``experiment --out DIR --redraw``):
   radius 1 m between centres) at the closest approach.
 - ``fig5a_heading_<human>.png``: robot heading minus heading at 0.1 s, mean over runs, per
   method (paper Fig. 5a right), each run signed so that turning away from the side the human
-  passes on is positive (``experiments.heading_curves``: the plain mean cancels between the
+  passes on is positive (``analysis.heading_curves``: the plain mean cancels between the
   mirrored head-on runs k and -k).
 - ``fig5a_markup.png``: robot |dtheta/dt|, mean over runs, for markup 0.9, 1.0, 1.1 with
   R = diag(20, 20) (paper Fig. 5a left); only when the batch ran the markup study.
@@ -25,6 +25,9 @@ import math
 from pathlib import Path
 from typing import Any
 
+from legible_nav.evaluation.analysis import heading_curves, markup_curves, representative_run
+from legible_nav.evaluation.metrics import min_dist
+from legible_nav.evaluation.studies import MAIN, MARKUP, MARKUP_CONTROL_WEIGHTS
 import numpy as np
 
 
@@ -37,6 +40,9 @@ AGENT_RADIUS = 0.5
 
 
 def _plt():
+    """Return pyplot on the Agg backend (no display needed)."""
+    # Imported here: pyplot is slow to import and only drawing needs it, not the batch or
+    # the command line that imports this module.
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -58,34 +64,12 @@ def expected_figures(methods: list[str], humans: list[str], markup: bool) -> lis
 
 
 def _main_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    return [r for r in rows if r['study'] == 'main']
-
-
-def representative_run(rows: list[dict[str, Any]], human: str, methods: list[str]) -> int | None:
-    """Return the run index, present for every method, most typical of their PI."""
-    by_method = {m: {r['run']: r for r in rows if r['human'] == human and r['method'] == m}
-                 for m in methods}
-    common = set.intersection(*(set(v) for v in by_method.values())) if by_method else set()
-    if not common:
-        return None
-    score = dict.fromkeys(common, 0.0)
-    for m, runs in by_method.items():
-        for field in ('robot_pi', 'human_pi'):
-            vals = np.array([r[field] for r in runs.values() if r[field] is not None])
-            if vals.size == 0:
-                continue
-            q1, med, q3 = np.percentile(vals, [25, 50, 75])
-            scale = max(q3 - q1, 1e-6)
-            for run in common:
-                v = runs[run][field]
-                score[run] += abs(v - med) / scale if v is not None else 1e3
-    return min(sorted(common), key=lambda r: score[r])
+    return [r for r in rows if r['study'] == MAIN]
 
 
 def fig4_trajectories(rows, trajs, human: str, methods: list[str], path: Path) -> Path:
     """Fig. 4: head-on trajectories of one representative run, one panel per method."""
     plt = _plt()
-    from legible_nav.evaluation.metrics import min_dist
     run = representative_run(rows, human, methods)
     n = len(methods)
     ncols = 1 if n <= 3 else 2
@@ -95,7 +79,7 @@ def fig4_trajectories(rows, trajs, human: str, methods: list[str], path: Path) -
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     for ax, method in zip(axes.flat, methods):
-        g = trajs.get(('main', method, _variant_of(trajs, 'main', method, human), human))
+        g = trajs.get((MAIN, method, _variant_of(trajs, MAIN, method, human), human))
         if g is None or run is None or run not in g['runs']:
             ax.text(0.5, 0.5, 'no run stored', ha='center', transform=ax.transAxes)
             ax.set_title(_label(method))
@@ -119,7 +103,7 @@ def fig4_trajectories(rows, trajs, human: str, methods: list[str], path: Path) -
         for h in hs:
             ax.add_patch(plt.Circle(h[t_close, :2], AGENT_RADIUS, fill=False, ls='--',
                                     color=HUMAN_COLOR))
-        row = next((x for x in rows if x['study'] == 'main' and x['method'] == method
+        row = next((x for x in rows if x['study'] == MAIN and x['method'] == method
                     and x['human'] == human and x['run'] == run), None)
         extra = (f'\nPI robot {row["robot_pi"]:.2f}, human {row["human_pi"]:.2f} rad'
                  if row and row['robot_pi'] is not None and row['human_pi'] is not None
@@ -149,7 +133,6 @@ def _variant_of(trajs, study: str, method: str, human: str) -> str:
 
 def fig5a_heading(trajs, human: str, methods: list[str], path: Path) -> Path:
     """Fig. 5a right: mean robot heading change per method."""
-    from legible_nav.evaluation.experiments import heading_curves
     plt = _plt()
     curves = heading_curves(trajs, human)
     fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -169,7 +152,6 @@ def fig5a_heading(trajs, human: str, methods: list[str], path: Path) -> Path:
 
 def fig5a_markup(trajs, path: Path) -> Path:
     """Fig. 5a left: mean robot |dtheta/dt| for each markup value."""
-    from legible_nav.evaluation.experiments import MARKUP_CONTROL_WEIGHTS, markup_curves
     plt = _plt()
     curves = markup_curves(trajs)
     fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -207,7 +189,7 @@ def fig5b_mindist(rows, methods: list[str], humans: list[str], path: Path) -> Pa
 def fig6_efficiency(rows, methods: list[str], humans: list[str], path: Path) -> Path:
     """Fig. 6: PI, D2G, ACC per agent (robot and human side by side), per human model."""
     plt = _plt()
-    import matplotlib.patches as mpatches
+    import matplotlib.patches as mpatches     # matplotlib: lazy, as pyplot (_plt)
     main = _main_rows(rows)
     metrics = (('pi', 'PI (rad)'), ('d2g', 'D2G (m)'), ('acc', 'ACC (m/s²)'))
     fig, axes = plt.subplots(len(humans), 3, figsize=(4.6 * 3, 3.4 * len(humans)),
@@ -259,8 +241,7 @@ def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    import matplotlib.pyplot as plt
-    plt.close(fig)
+    _plt().close(fig)
     return path
 
 
@@ -276,7 +257,7 @@ def draw_all(out: Path, rows: list[dict[str, Any]], trajs: dict) -> list[Path]:
                                          figdir / f'fig4_trajectories_{human}.png'))
         written.append(fig5a_heading(trajs, human, methods,
                                      figdir / f'fig5a_heading_{human}.png'))
-    if any(k[0] == 'markup' for k in trajs):
+    if any(k[0] == MARKUP for k in trajs):
         written.append(fig5a_markup(trajs, figdir / 'fig5a_markup.png'))
     if main:
         written.append(fig5b_mindist(main, methods, humans, figdir / 'fig5b_mindist.png'))

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from legible_nav.evaluation.metrics import min_dist
+from legible_nav.sim.world import EpisodeResult
 import numpy as np
 
 
-def plot_episode(result, path: str | Path, title: str | None = None) -> Path:
+def plot_episode(result: EpisodeResult, path: str | Path, title: str | None = None) -> Path:
     """Top-down PNG of an episode: both trajectories, goals, collision discs at closest."""
+    # Imported here: pyplot is slow to import and only --plot needs it.
     import matplotlib
     matplotlib.use('Agg')
-    from legible_nav.evaluation.metrics import min_dist
     import matplotlib.pyplot as plt
 
     path = Path(path)
