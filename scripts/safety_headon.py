@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import multiprocessing
 from pathlib import Path
 import time
 
+from legible_nav.evaluation.batch import run_tasks
 from legible_nav.evaluation.metrics import episode_metrics
 from legible_nav.sim.policies import make_robot_policy
 from legible_nav.sim.scenarios import head_on, HEAD_ON_RUNS
@@ -52,7 +52,8 @@ class CountingPolicy:
         return result
 
 
-def episode(task: tuple[str, bool, int]) -> dict:
+def episode(task: tuple[str, bool, int], cache: dict) -> dict:
+    """Simulate one (human, safety, run) episode; ``cache`` unused: a fresh policy each."""
     human, safety, run = task
     start = time.perf_counter()
     policy = CountingPolicy(safety)
@@ -107,16 +108,22 @@ def main() -> int:
         runs = [int(r) for r in args.runs.split(',')]
     humans = args.humans.split(',')
     rows: list[dict] = []
-    with multiprocessing.Pool(args.jobs) as pool, args.out.open('w', newline='') as f:
+    with args.out.open('w', newline='') as f:
         writer = csv.DictWriter(f, FIELDS)
         writer.writeheader()
 
         def run_all(tasks):
             done = []
-            for row in pool.imap_unordered(episode, tasks):
-                writer.writerow(row)
+
+            def record(kind, task, payload):
+                if kind == 'error':      # stop at the first failed episode
+                    raise RuntimeError(f'episode {task} failed:\n{payload}')
+                writer.writerow(payload)
                 f.flush()
-                done.append(row)
+                done.append(payload)
+            # one task per bundle: whichever worker is free takes the next episode
+            run_tasks(episode, [[task] for task in tasks], args.jobs, record,
+                      name='safety_headon')
             return done
         first = [(h, True, r) for h in humans for r in runs]
         if not args.skip_identical:
