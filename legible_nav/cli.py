@@ -18,6 +18,8 @@ from legible_nav import __version__
 EXTERNAL_COMMANDS = {
     'bench': ('legible_nav.evaluation.benchmark', 'planning-time benchmark (ours vs reference)'),
     'experiment': ('legible_nav.evaluation.experiments', "the paper's batch experiments"),
+    'bag': ('legible_nav.recording.bag_command',
+            'rosbag2 directories: info BAG, recover BAG [-o OUT]'),
     'bag-metrics': ('legible_nav.recording.bag_metrics', 'metrics and a plot from a recorded bag'),
 }
 
@@ -115,9 +117,6 @@ def build_parser() -> argparse.ArgumentParser:
     ep = sub.add_parser('episode', help='one in-process closed-loop episode')
     add_episode_arguments(ep)
     ep.set_defaults(handler=run_episode_command)
-    bag = sub.add_parser('bag', help='rosbag2 directories: info BAG, recover BAG [-o OUT]',
-                         add_help=False)
-    bag.set_defaults(handler=None)     # main() hands `bag ...` to legible_nav.recording.rosbag
     hj = sub.add_parser('hj-build', help='build and cache the HJ value table')
     add_hj_build_arguments(hj)
     hj.set_defaults(handler=run_hj_build)
@@ -143,10 +142,6 @@ def _unavailable(name: str, err: Exception) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ['bag']:
-        from legible_nav.recording.rosbag import main as bag_main
-        return int(bag_main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args) or 0)

@@ -8,7 +8,7 @@ import math
 from legible_nav.evaluation.metrics import episode_metrics
 from legible_nav.evaluation.store import json_ready
 from legible_nav.recording import bag_metrics as bag_analysis
-from legible_nav.recording.rosbag import BagWriter
+from legible_nav.recording.bag_writer import BagWriter
 from legible_nav.sim.scenarios import head_on
 from legible_nav.sim.world import World
 import numpy as np

@@ -1,5 +1,5 @@
 """
-legible_nav.recording.rosbag: rosbag2 directories written, read back independently, recovered.
+legible_nav.recording.bag_*: rosbag2 directories written, read back independently, recovered.
 
 The independent check reads our MCAP files with ``mcap`` + ``mcap_ros2.decoder`` only (no
 rosbags, no rclpy); reading is also checked on sqlite3 bags (the other rosbag2 storage) and
@@ -12,7 +12,12 @@ from pathlib import Path
 import shutil
 import time
 
-from legible_nav.recording import rosbag as bags
+from legible_nav.cli import main as cli_main
+from legible_nav.recording.bag_errors import BagError, BagExistsError, UnknownMessageTypeError
+from legible_nav.recording.bag_reader import read_bag
+from legible_nav.recording.bag_recovery import recover_bag
+from legible_nav.recording.bag_types import make_qos, type_hash
+from legible_nav.recording.bag_writer import BagWriter
 import pytest
 from ros_harness import mcap_messages
 import yaml
@@ -35,9 +40,9 @@ def jazzy_serialize(msgtype: str, **fields: object) -> bytes:
 
 
 def write_strings(path: Path, texts: list[str], *, flush_period_s: float | None = None,
-                  pause_s: float = 0.0) -> bags.BagWriter:
+                  pause_s: float = 0.0) -> BagWriter:
     """Open a writer and write texts to /chatter at 1000 ns + index."""
-    writer = bags.BagWriter(path, flush_period_s=flush_period_s)
+    writer = BagWriter(path, flush_period_s=flush_period_s)
     writer.add_topic('/chatter', 'std_msgs/msg/String')
     for k, text in enumerate(texts):
         writer.write('/chatter', 1000 + k, jazzy_serialize('std_msgs/msg/String', data=text))
@@ -75,14 +80,14 @@ def test_messages_serialized_by_rclpy_decode_with_the_independent_mcap_reader(tm
     twist.angular.z = -0.3
 
     bag_dir = tmp_path / 'bag'
-    with bags.BagWriter(bag_dir) as writer:
+    with BagWriter(bag_dir) as writer:
         writer.add_topic('/odom', 'nav_msgs/msg/Odometry',
-                         offered_qos=[bags.make_qos('best_effort')])
+                         offered_qos=[make_qos('best_effort')])
         writer.add_topic('/plan', 'nav_msgs/msg/Path')
         writer.add_topic('/markers', 'visualization_msgs/msg/MarkerArray')
         writer.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
         writer.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist',
-                         offered_qos=[bags.make_qos('reliable', 'transient_local', depth=1)])
+                         offered_qos=[make_qos('reliable', 'transient_local', depth=1)])
         for k, odom in enumerate(odoms):
             writer.write('/odom', 10_000 + k, serialize_message(odom))
         path_bytes = serialize_message(path)  # padding bytes may differ between calls
@@ -114,7 +119,7 @@ def test_messages_serialized_by_rclpy_decode_with_the_independent_mcap_reader(tm
     assert by_topic['/cmd_vel'].angular.z == -0.3
 
     # Our reader gives the same messages.
-    contents = bags.read_bag(bag_dir)
+    contents = read_bag(bag_dir)
     assert contents.undecodable == {} and contents.warnings == []
     assert [m.pose.pose.position.x for m in contents.decoded('/odom')] == \
         [0.0, 0.5, 1.0, 1.5, 2.0]
@@ -128,7 +133,7 @@ def test_metadata_yaml_is_rosbag2_version_9_with_counts_hashes_and_qos(tmp_path)
     bag_dir = tmp_path / 'bag'
     writer = write_strings(bag_dir, ['a', 'b', 'c'])
     writer.add_topic('/silent', 'geometry_msgs/msg/Twist',
-                     offered_qos=[bags.make_qos('best_effort', 'volatile', depth=5)])
+                     offered_qos=[make_qos('best_effort', 'volatile', depth=5)])
     assert writer.close() == {'/chatter': 3, '/silent': 0}
 
     info = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -145,7 +150,7 @@ def test_metadata_yaml_is_rosbag2_version_9_with_counts_hashes_and_qos(tmp_path)
     chatter = topics['/chatter']['topic_metadata']
     assert chatter['type'] == 'std_msgs/msg/String'
     assert chatter['serialization_format'] == 'cdr'
-    assert chatter['type_description_hash'] == bags.type_hash('std_msgs/msg/String')
+    assert chatter['type_description_hash'] == type_hash('std_msgs/msg/String')
     assert chatter['offered_qos_profiles'] == []
     silent_qos = topics['/silent']['topic_metadata']['offered_qos_profiles']
     assert [(q['reliability'], q['durability'], q['history'], q['depth']) for q in silent_qos] \
@@ -164,7 +169,7 @@ def test_jazzy_typestore_hashes_equal_what_rclpy_advertises(ros_node):
                               f'/hash_probe_{k}', 1)
         (info,) = node.get_publishers_info_by_topic(f'/hash_probe_{k}')
         assert info.topic_type == msgtype
-        assert str(info.topic_type_hash) == bags.type_hash(msgtype), msgtype
+        assert str(info.topic_type_hash) == type_hash(msgtype), msgtype
 
 
 def test_close_is_idempotent_and_a_closed_bag_refuses_writes(tmp_path):
@@ -172,7 +177,7 @@ def test_close_is_idempotent_and_a_closed_bag_refuses_writes(tmp_path):
     assert writer.close() == {'/chatter': 1}
     assert writer.close() == {'/chatter': 1}
     assert writer.closed
-    with pytest.raises(bags.BagError, match='closed'):
+    with pytest.raises(BagError, match='closed'):
         writer.write('/chatter', 5000, jazzy_serialize('std_msgs/msg/String', data='late'))
     assert [d.data for _, _, _, d in mcap_messages(tmp_path / 'bag')] == ['x']
 
@@ -181,29 +186,29 @@ def test_an_existing_directory_is_never_overwritten(tmp_path):
     bag_dir = tmp_path / 'bag'
     bag_dir.mkdir()
     (bag_dir / 'keep.txt').write_text('precious')
-    with pytest.raises(bags.BagExistsError, match='exists already'):
-        bags.BagWriter(bag_dir)
+    with pytest.raises(BagExistsError, match='exists already'):
+        BagWriter(bag_dir)
     assert [p.name for p in bag_dir.iterdir()] == ['keep.txt']
     assert (bag_dir / 'keep.txt').read_text() == 'precious'
 
 
 def test_bad_topics_types_and_timestamps_get_clear_errors(tmp_path):
-    with bags.BagWriter(tmp_path / 'bag') as writer:
-        with pytest.raises(bags.UnknownMessageTypeError, match='my_pkg/msg/Thing'):
+    with BagWriter(tmp_path / 'bag') as writer:
+        with pytest.raises(UnknownMessageTypeError, match='my_pkg/msg/Thing'):
             writer.add_topic('/thing', 'my_pkg/msg/Thing')
         writer.add_topic('/chatter', 'std_msgs/msg/String')
-        with pytest.raises(bags.BagError, match='added .* already'):
+        with pytest.raises(BagError, match='added .* already'):
             writer.add_topic('/chatter', 'std_msgs/msg/String')
-        with pytest.raises(bags.BagError, match='add_topic first'):
+        with pytest.raises(BagError, match='add_topic first'):
             writer.write('/nowhere', 1, b'')
         with pytest.raises(ValueError, match='>= 0'):
             writer.write('/chatter', -1, jazzy_serialize('std_msgs/msg/String', data='x'))
         with pytest.raises(ValueError, match='reliability'):
-            bags.make_qos('sometimes')
+            make_qos('sometimes')
     with pytest.raises(ValueError, match='flush_period_s'):
-        bags.BagWriter(tmp_path / 'other', flush_period_s=0.0)
+        BagWriter(tmp_path / 'other', flush_period_s=0.0)
     assert not (tmp_path / 'other').exists()
-    assert bags.read_bag(tmp_path / 'bag').topics['/chatter'].message_count == 0
+    assert read_bag(tmp_path / 'bag').topics['/chatter'].message_count == 0
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
@@ -220,7 +225,7 @@ def test_reader_decodes_both_rosbag2_storages_and_reports_unknown_types(tmp_path
         for k, text in enumerate(['Hello world!', 'Hello"world!']):
             writer.write(chatter, 100 + k, jazzy_serialize('std_msgs/msg/String', data=text))
         writer.write(odd, 150, b'\x00\x01\x00\x00\x07\x00\x00\x00')
-    contents = bags.read_bag(bag_dir)
+    contents = read_bag(bag_dir)
     counts = {t: s.message_count for t, s in contents.topics.items()}
     assert counts == {'/chatter': 2, '/odd': 1}
     assert [m.data for m in contents.decoded('/chatter')] == ['Hello world!', 'Hello"world!']
@@ -233,12 +238,12 @@ def test_reader_decodes_both_rosbag2_storages_and_reports_unknown_types(tmp_path
 def test_reader_refuses_a_directory_without_metadata_and_points_to_recover(tmp_path):
     writer = write_strings(tmp_path / 'bag', ['x'])
     try:
-        with pytest.raises(bags.BagError, match='recover'):
-            bags.read_bag(tmp_path / 'bag')
+        with pytest.raises(BagError, match='recover'):
+            read_bag(tmp_path / 'bag')
     finally:
         writer.close()
-    with pytest.raises(bags.BagError, match='does not exist'):
-        bags.read_bag(tmp_path / 'nothing')
+    with pytest.raises(BagError, match='does not exist'):
+        read_bag(tmp_path / 'nothing')
 
 
 def snapshot(bag_dir: Path, dst: Path) -> Path:
@@ -253,7 +258,7 @@ def test_without_early_flush_rosbags_keeps_every_message_in_memory(tmp_path):
     writer.close()
     assert not (killed / 'metadata.yaml').exists()
     assert (killed / 'bag.mcap').stat().st_size == 0  # not even the MCAP header is on disk
-    result = bags.recover_bag(killed)
+    result = recover_bag(killed)
     assert result.counts == {}  # all 50 messages were still in rosbags' 1 MiB chunk
 
 
@@ -268,12 +273,12 @@ def test_flush_period_bounds_what_a_killed_writer_loses(tmp_path):
     writer.close()
     assert not (killed / 'metadata.yaml').exists()
 
-    result = bags.recover_bag(killed)
+    result = recover_bag(killed)
     assert result.output == tmp_path / 'killed_recovered'
     assert result.counts == {'/chatter': 12} and not result.source_was_closed
     recovered = [d.data for _, _, _, d in mcap_messages(result.output)]
     assert recovered == [f'm{k}' for k in range(12)]
-    contents = bags.read_bag(result.output)
+    contents = read_bag(result.output)
     assert contents.timestamps_ns('/chatter') == [1000 + k for k in range(12)]
     assert contents.topics['/chatter'].msgtype == 'std_msgs/msg/String'
     assert list(killed.iterdir()) == [killed / 'bag.mcap']  # the source is left as it was
@@ -289,8 +294,8 @@ def test_recovery_of_a_file_cut_anywhere_yields_a_prefix_of_the_messages(tmp_pat
         cut_dir = tmp_path / f'cut{cut}'
         cut_dir.mkdir()
         (cut_dir / 'bag.mcap').write_bytes(data[:cut])
-        result = bags.recover_bag(cut_dir)
-        got = [m.message.data for m in bags.read_bag(result.output).messages.get(
+        result = recover_bag(cut_dir)
+        got = [m.message.data for m in read_bag(result.output).messages.get(
             '/chatter', [])]
         assert got == texts[:len(got)], cut
         assert len(got) >= previous, cut
@@ -300,14 +305,14 @@ def test_recovery_of_a_file_cut_anywhere_yields_a_prefix_of_the_messages(tmp_pat
 
 def test_recovering_a_closed_bag_copies_it_and_existing_outputs_are_refused(tmp_path):
     write_strings(tmp_path / 'bag', ['a', 'b']).close()
-    result = bags.recover_bag(tmp_path / 'bag', tmp_path / 'copy')
+    result = recover_bag(tmp_path / 'bag', tmp_path / 'copy')
     assert result.counts == {'/chatter': 2} and result.source_was_closed
     assert result.discarded_bytes == 0
-    with pytest.raises(bags.BagExistsError):
-        bags.recover_bag(tmp_path / 'bag', tmp_path / 'copy')
+    with pytest.raises(BagExistsError):
+        recover_bag(tmp_path / 'bag', tmp_path / 'copy')
     (tmp_path / 'empty').mkdir()
-    with pytest.raises(bags.BagError, match='no .mcap'):
-        bags.recover_bag(tmp_path / 'empty')
+    with pytest.raises(BagError, match='no .mcap'):
+        recover_bag(tmp_path / 'empty')
 
 
 def test_command_line_info_and_recover(tmp_path, capsys):
@@ -315,10 +320,10 @@ def test_command_line_info_and_recover(tmp_path, capsys):
     writer.flush()
     snapshot(tmp_path / 'bag', tmp_path / 'killed')
     writer.close()
-    assert bags.main(['info', str(tmp_path / 'bag')]) == 0
+    assert cli_main(['bag', 'info', str(tmp_path / 'bag')]) == 0
     assert '/chatter  std_msgs/msg/String  3' in capsys.readouterr().out
-    assert bags.main(['info', str(tmp_path / 'killed')]) == 1
+    assert cli_main(['bag', 'info', str(tmp_path / 'killed')]) == 1
     assert 'recover' in capsys.readouterr().err
-    assert bags.main(['recover', str(tmp_path / 'killed'), '-o', str(tmp_path / 'r')]) == 0
+    assert cli_main(['bag', 'recover', str(tmp_path / 'killed'), '-o', str(tmp_path / 'r')]) == 0
     assert 'recovered 3 messages' in capsys.readouterr().out
-    assert bags.read_bag(tmp_path / 'r').topics['/chatter'].message_count == 3
+    assert read_bag(tmp_path / 'r').topics['/chatter'].message_count == 3

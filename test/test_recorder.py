@@ -13,7 +13,8 @@ import re
 import signal
 import time
 
-from legible_nav.recording import rosbag as bags
+from legible_nav.recording.bag_reader import read_bag
+from legible_nav.recording.bag_recovery import recover_bag
 import pytest
 from ros_harness import mcap_messages, param_args
 import yaml
@@ -168,7 +169,7 @@ def test_sigterm_closes_the_bag_and_relative_names_follow_the_namespace(
     assert [d.pose.pose.position.x for t, _, _, d in got if t == '/robot1/odom'] == \
         [float(k) for k in range(8)]
     assert [d.status[0].name for t, _, _, d in got if t == '/diagnostics'] == ['d0', 'd3', 'd6']
-    assert bags.read_bag(bag_dir).decoded('/robot1/odom')[7].pose.pose.position.x == 7.0
+    assert read_bag(bag_dir).decoded('/robot1/odom')[7].pose.pose.position.x == 7.0
 
 
 @pytest.mark.parametrize('case', ['existing_output', 'bad_period'])
@@ -208,7 +209,7 @@ def test_sigkill_loses_at_most_about_one_flush_period_and_the_rest_recovers(
     assert recorder.kill() == -signal.SIGKILL
     assert not (bag_dir / 'metadata.yaml').exists()
 
-    result = bags.recover_bag(bag_dir)
+    result = recover_bag(bag_dir)
     kept = result.counts.get('/odom', 0)
     lost = sent - kept
     print(f'SIGKILL at {rate_hz:g} Hz: {kept} of {sent} messages recovered, {lost} lost '

@@ -3,7 +3,7 @@ Recorders stopped by SIGINT, SIGTERM and SIGKILL in the middle of a closed-loop 
 
 One real-time closed loop (simulator + planner, separate processes) runs while three
 recorders record it; then, at the same moment, one gets SIGINT, one SIGTERM and one SIGKILL.
-The two closed bags, and the killed one after ``bags.recover_bag``, must read back with the
+The two closed bags, and the killed one after ``recover_bag``, must read back with the
 independent ``mcap`` reader, complete up to the signal (SIGINT, SIGTERM) or up to the last
 flushed chunk (SIGKILL, flush_period 1 s).
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 import signal
 import time
 
-from legible_nav.recording import rosbag as bags
+from legible_nav.recording.bag_recovery import recover_bag
 import pytest
 from ros_harness import mcap_messages
 import yaml
@@ -90,7 +90,7 @@ def test_sigint_sigterm_and_sigkill_mid_run_leave_bags_the_mcap_reader_reads(
 
     killed = tmp_path / 'sigkill'
     assert not (killed / 'metadata.yaml').exists()
-    result = bags.recover_bag(killed)
+    result = recover_bag(killed)
     messages = mcap_messages(result.output)
     assert result.counts == {t: c for t, c in counts_from_metadata(result.output).items()
                              if c}

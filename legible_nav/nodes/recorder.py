@@ -32,14 +32,18 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import check_range, declare
-from legible_nav.recording import rosbag as bags
+from legible_nav.recording.bag_errors import BagError
+from legible_nav.recording.bag_types import is_known_type, make_qos, type_hash
+from legible_nav.recording.bag_writer import BagWriter, DEFAULT_FLUSH_PERIOD_S
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
+from rosbags.interfaces import Qos
 
 
 #: What a closed-loop run publishes (see docs: ros_interface.md); relative names resolve in
@@ -76,13 +80,13 @@ def _policy_name(policy: Any) -> str:
     return str(getattr(policy, 'name', 'unknown')).lower()
 
 
-def bag_qos(profile: QoSProfile) -> bags.Qos:
+def bag_qos(profile: QoSProfile) -> Qos:
     """Convert a publisher's offered QoS (from the graph) to the bag's description."""
     def known(value: Any, allowed: tuple[str, ...]) -> str:
         name = _policy_name(value)
         return name if name in allowed else 'unknown'
 
-    return bags.make_qos(
+    return make_qos(
         known(profile.reliability, ('system_default', 'reliable', 'best_effort',
                                     'best_available')),
         known(profile.durability, ('system_default', 'transient_local', 'volatile',
@@ -126,7 +130,7 @@ class RecorderNode(Node):
                                         'seconds between looks for new publishers',
                                         low=0.0, high=60.0)
         check_range('discovery_period', self.discovery_period, 0.0, 60.0, low_open=True)
-        flush_period = declare(self, 'flush_period', bags.DEFAULT_FLUSH_PERIOD_S,
+        flush_period = declare(self, 'flush_period', DEFAULT_FLUSH_PERIOD_S,
                                'seconds of data a crash may lose at most',
                                low=0.0, high=600.0)
         check_range('flush_period', flush_period, 0.0, 600.0, low_open=True)
@@ -150,8 +154,8 @@ class RecorderNode(Node):
                              'already; the recorder never overwrites a bag (choose a new '
                              'directory or remove the old one)')
         try:
-            self.bag = bags.BagWriter(self.output, flush_period_s=flush_period)
-        except (bags.BagError, OSError) as err:
+            self.bag = BagWriter(self.output, flush_period_s=flush_period)
+        except (BagError, OSError) as err:
             raise ValueError(f'parameter output = {str(self.output)!r}: cannot create the '
                              f'bag: {err}') from None
         self._recordings: dict[str, _Recording] = {}
@@ -208,15 +212,15 @@ class RecorderNode(Node):
 
     def _start(self, topic: str, msgtype: str, infos: list[TopicEndpointInfo],
                reliability: ReliabilityPolicy, durability: DurabilityPolicy) -> None:
-        if not bags.is_known_type(msgtype):
+        if not is_known_type(msgtype):
             self._skip(topic, f'its type {msgtype} is not in the ROS 2 Jazzy typestore of '
                               'rosbags, so the bag could not describe it')
             return
         advertised = str(infos[0].topic_type_hash)
-        if advertised.startswith('RIHS') and advertised != bags.type_hash(msgtype):
+        if advertised.startswith('RIHS') and advertised != type_hash(msgtype):
             self.get_logger().warning(
                 f'{topic}: the publisher advertises type hash {advertised} but the Jazzy '
-                f'definition of {msgtype} hashes to {bags.type_hash(msgtype)}; recording the '
+                f'definition of {msgtype} hashes to {type_hash(msgtype)}; recording the '
                 'bytes anyway (decoding them may fail)')
         try:
             subscription = self._subscribe(topic, msgtype, reliability, durability)
@@ -277,7 +281,6 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``recorder``."""
-    from legible_nav.nodes.common import run_node
     return run_node(RecorderNode, args)
 
 

@@ -2,7 +2,7 @@
 ``python -m legible_nav bag-metrics BAG [--json] [--plot out.png]``: metrics from a bag.
 
 Reads a rosbag2 directory (ours from the ``recorder``, or ``ros2 bag record`` of the same
-topics) with ``recording.rosbag`` (no ROS needed), rebuilds the trajectories and computes
+topics) with ``recording.bag_reader`` (no ROS needed), rebuilds the trajectories and computes
 the metrics of ``evaluation.metrics.episode_metrics``, the schema of ``episode --json``.
 
 What is read:
@@ -144,7 +144,7 @@ def human_ids_in(topics: list[str], prefix: str) -> list[str]:
 def episode_from_bag(path: str | Path, namespace: str = '', humans: list[str] | None = None,
                      world_frame: str | None = None):
     """Rebuild an EpisodeResult from a bag; also return what else the bag said."""
-    from legible_nav.recording.rosbag import read_bag
+    from legible_nav.recording.bag_reader import read_bag
     from legible_nav.sim.scenarios import AgentSpec, Scenario
     from legible_nav.sim.world import EpisodeResult
     import numpy as np
@@ -260,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
     """Print the metrics of a bag (and write its plot)."""
     import sys
 
-    from legible_nav.recording.rosbag import BagError
+    from legible_nav.recording.bag_errors import BagError
 
     humans = [h.strip() for h in args.humans.split(',') if h.strip()] or None
     try:
