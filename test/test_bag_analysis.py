@@ -8,6 +8,7 @@ import math
 from legible_nav.evaluation.metrics import episode_metrics
 from legible_nav.evaluation.store import json_ready
 from legible_nav.recording import bag_metrics as bag_analysis
+from legible_nav.recording import soak
 from legible_nav.recording.bag_writer import BagWriter
 from legible_nav.sim.scenarios import head_on
 from legible_nav.sim.world import World
@@ -31,11 +32,13 @@ def _episode():
     return world.result('ours')
 
 
-def _write_bag(path, result, world_frame_twist: bool, human_delay_ns: int = 0) -> None:
+def _write_bag(path, result, world_frame_twist: bool, human_delay_ns: int = 0,
+               diagnostics: tuple = ()) -> None:
     topics = {'/odom': 'nav_msgs/msg/Odometry', '/goal_pose': 'geometry_msgs/msg/PoseStamped',
               '/human/pose': 'geometry_msgs/msg/PoseStamped',
               '/human/twist': 'geometry_msgs/msg/TwistStamped',
-              '/human/goal_pose': 'geometry_msgs/msg/PoseStamped'}
+              '/human/goal_pose': 'geometry_msgs/msg/PoseStamped',
+              '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
     with BagWriter(path) as bag:
         for topic, msgtype in topics.items():
             bag.add_topic(topic, msgtype)
@@ -61,6 +64,8 @@ def _write_bag(path, result, world_frame_twist: bool, human_delay_ns: int = 0) -
             else:
                 twist = conv.state_to_twist(human, stamp, 'human/base_link')
             bag.write('/human/twist', ns + 3000, serialize_message(twist))
+        for k, diagnostic in enumerate(diagnostics):
+            bag.write('/diagnostics', ns + 4000 + k, serialize_message(diagnostic))
 
 
 @pytest.mark.parametrize('world_frame_twist', [False, True])
@@ -114,3 +119,32 @@ def test_bag_metrics_say_what_is_missing(tmp_path):
         bag.add_topic('/chatter', 'std_msgs/msg/String')
     with pytest.raises(ValueError, match='no messages on /odom'):
         bag_analysis.bag_metrics(tmp_path / 'empty')
+
+
+def test_bag_metrics_and_the_soak_report_read_the_last_planner_status_alike(tmp_path):
+    stamp = conv.ns_to_stamp(0)
+    early = conv.diagnostic_array(stamp, '/planner: legible_nav planner', 0, 'planning: ok',
+                                  {'method': 'ours', 'plans': 3, 'planning_ms_median': 1.0,
+                                   'fallback_steps': 0})
+    last = conv.diagnostic_array(stamp, '/planner: legible_nav planner', 1, 'fallback: qp',
+                                 {'method': 'oc', 'plans': 7, 'planning_ms_median': 2.5,
+                                  'planning_ms_p95': 4.0, 'planning_ms_mean': 3.0,
+                                  'planning_ms_max': None, 'deadline_overruns': 1,
+                                  'deadline_hits': 4, 'fallback_steps': 2})
+    other = conv.diagnostic_array(stamp, '/other: node', 0, 'ok', {'plans': 99})
+    last.status.insert(0, other.status[0])     # another node's status comes first
+    result = _episode()
+    _write_bag(tmp_path / 'bag', result, False, diagnostics=(early, last))
+    rss = tmp_path / 'rss.csv'
+    rss.write_text('time_s,name,pid,rss_kb\n')
+
+    metrics, _, _ = bag_analysis.bag_metrics(tmp_path / 'bag')
+    report = soak.report(rss, tmp_path / 'bag')
+
+    assert metrics['method'] == 'oc'
+    assert metrics['planning_ms'] == {'median': 2.5, 'p95': 4.0, 'max': None}
+    assert metrics['fallback_steps'] == 2
+    assert report == {'plans': 7, 'planning_ms': {'median': 2.5, 'p95': 4.0, 'mean': 3.0,
+                                                  'max': None},
+                      'deadline_overruns': 1, 'deadline_hits': 4, 'fallback_steps': 2,
+                      'rss': {}}

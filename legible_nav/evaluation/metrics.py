@@ -204,3 +204,59 @@ def episode_metrics(result) -> dict[str, Any]:
         'planning_ms': timing_stats(result.planning_ms),
         'fallback_steps': fallbacks,
     }
+
+
+# --- the planner's /diagnostics as episode metrics ------------------------------------------
+
+#: The name of the planner node's DiagnosticStatus ends with this (nodes/planner.py).
+PLANNER_STATUS_SUFFIX = 'legible_nav planner'
+#: The planning-time statistics of the ``episode --json`` schema (those of ``timing_stats``).
+EPISODE_PLANNING_STATS = ('median', 'p95', 'max')
+
+
+def planner_status_values(statuses: list[Any]) -> list[dict[str, str]]:
+    """
+    Return the key/values of each legible_nav planner status among statuses, in order.
+
+    statuses are the DiagnosticStatus messages of one /diagnostics message, as rclpy, rosbags
+    or mcap_ros2 decode them (only ``name`` and ``values`` are read).
+    """
+    return [{kv.key: kv.value for kv in status.values} for status in statuses
+            if status.name.endswith(PLANNER_STATUS_SUFFIX)]
+
+
+def diagnostic_number(text: str | None) -> float | None:
+    """
+    Parse one /diagnostics value as a finite float, else None.
+
+    The planner sends a missing number as '' (older versions as 'None'); what is absent,
+    not a number, or not finite (no JSON value) becomes None.
+    """
+    try:
+        number = float(text)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def planner_episode_metrics(values: dict[str, str],
+                            planning_stats: tuple[str, ...] = EPISODE_PLANNING_STATS,
+                            ) -> dict[str, Any]:
+    """
+    Return the episode metrics in the planner's /diagnostics key/values (its last status).
+
+    ``planning_ms`` maps each of planning_stats (of median, p95, mean, max) to the planner's
+    ``planning_ms_<stat>``, None when absent; the counts ``plans``, ``deadline_overruns``,
+    ``deadline_hits`` and ``fallback_steps`` are 0 when absent.
+    """
+    def count(key: str) -> int:
+        return int(diagnostic_number(values.get(key)) or 0)
+
+    return {
+        'plans': count('plans'),
+        'planning_ms': {stat: diagnostic_number(values.get(f'planning_ms_{stat}'))
+                        for stat in planning_stats},
+        'deadline_overruns': count('deadline_overruns'),
+        'deadline_hits': count('deadline_hits'),
+        'fallback_steps': count('fallback_steps'),
+    }

@@ -33,6 +33,8 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from legible_nav.evaluation.metrics import (diagnostic_number, planner_episode_metrics,
+                                            planner_status_values)
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.node_tools import check_range, declare, quiet_after_shutdown, Throttle
 from nav_msgs.msg import Odometry
@@ -47,7 +49,6 @@ from std_msgs.msg import String
 
 NODE_NAME = 'simulator'
 MODES = ('lockstep', 'realtime')
-PLANNER_DIAGNOSTICS = 'legible_nav planner'
 
 
 def _scenario_with_overrides(node: Node):
@@ -276,9 +277,9 @@ class SimulatorNode(Node):
                                       throttle_duration_sec=5.0)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name.endswith(PLANNER_DIAGNOSTICS):
-                self.planner_diag = conv.diagnostic_values(status)
+        statuses = planner_status_values(msg.status)
+        if statuses:
+            self.planner_diag = statuses[-1]
 
     # ------------------------------------------------------------ stepping
     def _other_subscribers(self, topic: str) -> int:
@@ -417,17 +418,11 @@ class SimulatorNode(Node):
         diag = self.planner_diag or {}
         method = self.method_label or diag.get('method') or 'unknown'
         metrics = episode_metrics(self.world.result(method))
-
-        def number(key: str) -> float | None:
-            text = diag.get(key, '')
-            return float(text) if text not in ('', 'None') else None
-
         if diag:
-            metrics['planning_ms'] = {'median': number('planning_ms_median'),
-                                      'p95': number('planning_ms_p95'),
-                                      'max': number('planning_ms_max')}
-            fallbacks = int(number('fallback_steps') or 0)
-            last = number('last_stamp_ns')
+            planner = planner_episode_metrics(diag)
+            metrics['planning_ms'] = planner['planning_ms']
+            fallbacks = planner['fallback_steps']
+            last = diagnostic_number(diag.get('last_stamp_ns'))
             # The planner also answered the final state, which no step used.
             if last is not None and int(last) >= self._stamp_ns() and \
                     diag.get('mode', '').startswith('fallback'):

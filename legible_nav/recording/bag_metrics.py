@@ -25,7 +25,19 @@ import argparse
 import json
 import math
 from pathlib import Path
+import sys
 from typing import Any
+
+from legible_nav.core import planar
+from legible_nav.evaluation.metrics import (episode_metrics, planner_episode_metrics,
+                                            planner_status_values)
+from legible_nav.evaluation.plotting import plot_episode
+from legible_nav.evaluation.store import json_ready
+from legible_nav.recording.bag_errors import BagError
+from legible_nav.recording.bag_reader import BagContents, read_bag
+from legible_nav.sim.scenarios import AgentSpec, Scenario
+from legible_nav.sim.world import EpisodeResult
+import numpy as np
 
 
 NS_PER_S = 1_000_000_000
@@ -48,7 +60,6 @@ def _stamp_ns(msg: Any) -> int:
 
 
 def _pose_state(pose: Any, speed: float, previous_yaw: float | None) -> list[float]:
-    from legible_nav.core import planar
     yaw = planar.unwrap_yaw(planar.orientation_yaw(pose.orientation), previous_yaw)
     return [float(pose.position.x), float(pose.position.y), yaw, float(speed)]
 
@@ -106,7 +117,6 @@ def _goal(messages: list[Any], first_stamp: int) -> list[float] | None:
     """Return the goal in force at the first state (the last one before it, else the first)."""
     if not messages:
         return None
-    from legible_nav.core import planar
     ordered = sorted(messages, key=_stamp_ns)
     before = [m for m in ordered if _stamp_ns(m) <= first_stamp]
     msg = before[-1] if before else ordered[0]
@@ -114,9 +124,8 @@ def _goal(messages: list[Any], first_stamp: int) -> list[float] | None:
             planar.orientation_yaw(msg.pose.orientation)]
 
 
-def _resample(stamps: list[int], states: list[list[float]], times: list[int]):
+def _resample(stamps: list[int], states: list[list[float]], times: list[int]) -> np.ndarray:
     """Linear interpolation of states onto times (held constant outside the track)."""
-    import numpy as np
     arr = np.asarray(states, float)
     src = np.asarray(stamps, np.int64)
     dst = np.asarray(times, np.int64)
@@ -142,13 +151,14 @@ def human_ids_in(topics: list[str], prefix: str) -> list[str]:
 
 
 def episode_from_bag(path: str | Path, namespace: str = '', humans: list[str] | None = None,
-                     world_frame: str | None = None):
-    """Rebuild an EpisodeResult from a bag; also return what else the bag said."""
-    from legible_nav.recording.bag_reader import read_bag
-    from legible_nav.sim.scenarios import AgentSpec, Scenario
-    from legible_nav.sim.world import EpisodeResult
-    import numpy as np
+                     world_frame: str | None = None
+                     ) -> tuple[EpisodeResult, dict[str, Any], dict[str, str], list[str]]:
+    """
+    Rebuild an EpisodeResult from a bag; also return what else the bag said.
 
+    That is (result, the simulator's episode/metrics JSON, the planner's last /diagnostics
+    key/values, notes); the two dicts are empty when the bag lacks them.
+    """
     prefix = '/' + namespace.strip('/') if namespace.strip('/') else ''
     contents = read_bag(path)
     topics = list(contents.topics)
@@ -212,7 +222,7 @@ def episode_from_bag(path: str | Path, namespace: str = '', humans: list[str] | 
     return result, recorded, diag, notes
 
 
-def _recorded_metrics(contents, prefix: str) -> dict[str, Any]:
+def _recorded_metrics(contents: BagContents, prefix: str) -> dict[str, Any]:
     """Return the simulator's episode/metrics JSON, if the bag has it."""
     msgs = contents.decoded(f'{prefix}/episode/metrics')
     for msg in reversed(msgs):
@@ -223,34 +233,27 @@ def _recorded_metrics(contents, prefix: str) -> dict[str, Any]:
     return {}
 
 
-def _planner_diagnostics(contents) -> dict[str, str]:
+def _planner_diagnostics(contents: BagContents) -> dict[str, str]:
     """Return the key/values of the last legible_nav planner status in /diagnostics."""
     for msg in reversed(contents.decoded('/diagnostics')):
-        for status in msg.status:
-            if status.name.endswith('legible_nav planner'):
-                return {kv.key: kv.value for kv in status.values}
+        statuses = planner_status_values(msg.status)
+        if statuses:
+            return statuses[0]
     return {}
 
 
 def bag_metrics(path: str | Path, namespace: str = '', humans: list[str] | None = None
-                ) -> tuple[dict[str, Any], Any, list[str]]:
+                ) -> tuple[dict[str, Any], EpisodeResult, list[str]]:
     """(metrics in the ``episode --json`` schema, the EpisodeResult, notes) of a bag."""
-    from legible_nav.evaluation.store import json_ready
-    from legible_nav.evaluation.metrics import episode_metrics
-
     result, recorded, diag, notes = episode_from_bag(path, namespace, humans)
     metrics = episode_metrics(result)
-
-    def number(text: str | None) -> float | None:
-        return float(text) if text not in (None, '', 'None') else None
-
     if recorded:
         metrics['planning_ms'] = recorded.get('planning_ms', metrics['planning_ms'])
         metrics['fallback_steps'] = recorded.get('fallback_steps')
     elif diag:
-        metrics['planning_ms'] = {k: number(diag.get(f'planning_ms_{k}'))
-                                  for k in ('median', 'p95', 'max')}
-        metrics['fallback_steps'] = int(number(diag.get('fallback_steps')) or 0)
+        planner = planner_episode_metrics(diag)
+        metrics['planning_ms'] = planner['planning_ms']
+        metrics['fallback_steps'] = planner['fallback_steps']
     else:
         metrics['fallback_steps'] = None
     return json_ready(metrics), result, notes
@@ -258,10 +261,6 @@ def bag_metrics(path: str | Path, namespace: str = '', humans: list[str] | None 
 
 def run(args: argparse.Namespace) -> int:
     """Print the metrics of a bag (and write its plot)."""
-    import sys
-
-    from legible_nav.recording.bag_errors import BagError
-
     humans = [h.strip() for h in args.humans.split(',') if h.strip()] or None
     try:
         metrics, result, notes = bag_metrics(args.bag, args.namespace, humans)
@@ -270,7 +269,6 @@ def run(args: argparse.Namespace) -> int:
     for note in notes:
         print(f'warning: {note}', file=sys.stderr)
     if args.plot:
-        from legible_nav.evaluation.plotting import plot_episode
         metrics['plot'] = str(plot_episode(result, args.plot,
                                            title=f'{Path(args.bag).name}: {result.method} '
                                            f"MinDist {metrics['min_dist']:.3f} m"))

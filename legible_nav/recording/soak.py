@@ -22,8 +22,11 @@ import sys
 import time
 from typing import Any, Sequence
 
+from legible_nav.evaluation.metrics import planner_episode_metrics, planner_status_values
 
-PLANNER_STATUS_SUFFIX = 'legible_nav planner'
+
+#: The planning-time statistics the report gives.
+PLANNING_STATS = ('median', 'p95', 'mean', 'max')
 
 
 def rss_kb(pid: int) -> int | None:
@@ -104,24 +107,14 @@ def rss_growth(rows: list[dict[str, str]], after_s: float = 60.0) -> dict[str, A
 
 def planner_diagnostics(bag_dir: Path) -> list[dict[str, str]]:
     """Key/values of every planner status in the bag's /diagnostics, in order."""
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap_ros2.reader import read_ros2_messages  # optional (mcap): only the report reads
     files = sorted(Path(bag_dir).glob('*.mcap'))
     if not files:
         return []
     out = []
     for item in read_ros2_messages(str(files[0]), topics=['/diagnostics']):
-        for status in item.ros_msg.status:
-            if status.name.endswith(PLANNER_STATUS_SUFFIX):
-                out.append({kv.key: kv.value for kv in status.values})
+        out.extend(planner_status_values(item.ros_msg.status))
     return out
-
-
-def _number(value: str | None) -> float | None:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
 
 
 def report(rss_csv: Path, bag_dir: Path, episodes: Path | None = None) -> dict[str, Any]:
@@ -130,16 +123,8 @@ def report(rss_csv: Path, bag_dir: Path, episodes: Path | None = None) -> dict[s
         rows = list(csv.DictReader(stream))
     diags = planner_diagnostics(bag_dir)
     last = diags[-1] if diags else {}
-    planning = {key: _number(last.get(f'planning_ms_{key}'))
-                for key in ('median', 'p95', 'mean', 'max')}
-    summary: dict[str, Any] = {
-        'plans': int(last.get('plans', 0) or 0),
-        'planning_ms': planning,
-        'deadline_overruns': int(last.get('deadline_overruns', 0) or 0),
-        'deadline_hits': int(last.get('deadline_hits', 0) or 0),
-        'fallback_steps': int(last.get('fallback_steps', 0) or 0),
-        'rss': rss_growth(rows),
-    }
+    summary: dict[str, Any] = {**planner_episode_metrics(last, PLANNING_STATS),
+                               'rss': rss_growth(rows)}
     if episodes is not None and episodes.exists():
         lines = [json.loads(line) for line in episodes.read_text().splitlines() if line]
         summary['episodes'] = len(lines)
