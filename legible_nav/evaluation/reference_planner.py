@@ -55,91 +55,125 @@ class _ReferenceProblem:
     def __init__(self, cost: AgentCost, limits: Limits, horizon: int, dt: float,
                  n_others: int, n_walls: int, budget: bool, soft_budget: bool,
                  wall_slack_weight: float) -> None:
+        # Variables, Parameters, rows and terms are made in one fixed order: the compiled
+        # problem, and so ECOS's answers, depend on it.
         cp = _cvxpy()
         n_steps = horizon
         self.N, self.M, self.W, self.dt = n_steps, n_others, n_walls, dt
         self.cost, self.limits = cost, limits
         self.budget = budget
-        X = cp.Variable((n_steps + 1, 4), name='x')
-        U = cp.Variable((n_steps, 2), name='u')
-        self.X, self.U = X, U
-        par = {}
+        self.X = cp.Variable((n_steps + 1, 4), name='x')
+        self.U = cp.Variable((n_steps, 2), name='u')
+        self.par: dict[str, Any] = {}
+        self._step_parameters(cp)
+        cons = self._dynamics_and_limits(cp)
+        objective = self._tracking_objective(cp)
+        self.E = None
+        if n_others:
+            objective = self._collision_rows(cp, cons, objective)
+        if n_walls:
+            objective = self._wall_rows(cp, cons, objective, wall_slack_weight)
+        if budget:
+            objective = self._budget_row(cp, cons, objective, soft_budget)
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        if not self.problem.is_dpp():      # pragma: no cover - a modelling error
+            raise AssertionError('reference problem is not DPP: it would recompile per solve')
+        self.compiled = False
 
-        def param(name: str, shape: tuple[int, ...] | tuple = ()) -> Any:
-            par[name] = cp.Parameter(shape, name=name)
-            return par[name]
+    def _param(self, cp: Any, name: str, shape: tuple[int, ...] | tuple = ()) -> Any:
+        self.par[name] = cp.Parameter(shape, name=name)
+        return self.par[name]
 
-        x0 = param('x0', (4,))
-        goal = param('goal', (2,))
-        lin_x = param('lin_x', (n_steps, 4))       # trust-region centre x_1..x_N
-        lin_u = param('lin_u', (n_steps, 2))
-        coef = {k: param(k, (n_steps,)) for k in
-                ('a02', 'a03', 'a12', 'a13', 'b00', 'b01', 'b10', 'b11', 'cx', 'cy')}
-        v_lo = param('v_lo', (n_steps,))
-        v_hi = param('v_hi', (n_steps,))
+    def _step_parameters(self, cp: Any) -> None:
+        """Make the Parameters every problem has: x0, goal, linearisation, speed bounds."""
+        n_steps = self.N
+        self._param(cp, 'x0', (4,))
+        self._param(cp, 'goal', (2,))
+        self._param(cp, 'lin_x', (n_steps, 4))       # trust-region centre x_1..x_N
+        self._param(cp, 'lin_u', (n_steps, 2))
+        for k in ('a02', 'a03', 'a12', 'a13', 'b00', 'b01', 'b10', 'b11', 'cx', 'cy'):
+            self._param(cp, k, (n_steps,))
+        self._param(cp, 'v_lo', (n_steps,))
+        self._param(cp, 'v_hi', (n_steps,))
+
+    def _dynamics_and_limits(self, cp: Any) -> list[Any]:
+        """Return the rows of the initial state, the dynamics, the control box, the speeds."""
+        dt, limits, X, U, par = self.dt, self.limits, self.X, self.U, self.par
         now, nxt = X[:-1], X[1:]
-        cons = [
-            X[0] == x0,
+        return [
+            X[0] == par['x0'],
             # The linearised DEU: theta and v rows are exact, the position rows carry the
             # Jacobian entries as Parameters (param * variable keeps the problem DPP).
-            nxt[:, 0] == now[:, 0] + cp.multiply(coef['a02'], now[:, 2])
-            + cp.multiply(coef['a03'], now[:, 3]) + cp.multiply(coef['b00'], U[:, 0])
-            + cp.multiply(coef['b01'], U[:, 1]) + coef['cx'],
-            nxt[:, 1] == now[:, 1] + cp.multiply(coef['a12'], now[:, 2])
-            + cp.multiply(coef['a13'], now[:, 3]) + cp.multiply(coef['b10'], U[:, 0])
-            + cp.multiply(coef['b11'], U[:, 1]) + coef['cy'],
+            nxt[:, 0] == now[:, 0] + cp.multiply(par['a02'], now[:, 2])
+            + cp.multiply(par['a03'], now[:, 3]) + cp.multiply(par['b00'], U[:, 0])
+            + cp.multiply(par['b01'], U[:, 1]) + par['cx'],
+            nxt[:, 1] == now[:, 1] + cp.multiply(par['a12'], now[:, 2])
+            + cp.multiply(par['a13'], now[:, 3]) + cp.multiply(par['b10'], U[:, 0])
+            + cp.multiply(par['b11'], U[:, 1]) + par['cy'],
             nxt[:, 2] == now[:, 2] + dt * U[:, 0],
             nxt[:, 3] == now[:, 3] + dt * U[:, 1],
             cp.abs(U[:, 0]) <= limits.omega_max,
             cp.abs(U[:, 1]) <= limits.accel_max,
-            nxt[:, 3] >= v_lo,
-            nxt[:, 3] <= v_hi,
+            nxt[:, 3] >= par['v_lo'],
+            nxt[:, 3] <= par['v_hi'],
         ]
+
+    def _tracking_objective(self, cp: Any) -> Any:
+        """Return the control, goal and trust-region terms of the objective."""
+        cost, n_steps, X, U, par = self.cost, self.N, self.X, self.U, self.par
+        goal = par['goal']
         mark = cost.markup ** np.arange(1, n_steps + 1)
         objective = (cp.sum(cp.multiply(mark * cost.control_weights[0], cp.square(U[:, 0])))
                      + cp.sum(cp.multiply(mark * cost.control_weights[1], cp.square(U[:, 1])))
                      + cost.goal_weights[0] * cp.square(X[n_steps, 0] - goal[0])
                      + cost.goal_weights[1] * cp.square(X[n_steps, 1] - goal[1]))
         if cost.trust_weight > 0:
-            objective = objective + cost.trust_weight * (cp.sum_squares(nxt - lin_x)
-                                                         + cp.sum_squares(U - lin_u))
-        self.E = None
-        if n_others:
-            E = cp.Variable((n_others, n_steps), name='collision_slack', nonneg=True)
-            gx = param('col_gx', (n_others, n_steps))
-            gy = param('col_gy', (n_others, n_steps))
-            h = param('col_h', (n_others, n_steps))
-            disc = cost.slack_weight * cost.slack_discount ** np.arange(1, n_steps + 1)
-            for m in range(n_others):
-                cons.append(cp.multiply(gx[m], nxt[:, 0]) + cp.multiply(gy[m], nxt[:, 1])
-                            + E[m] >= h[m])
-                objective = objective + cp.sum(cp.multiply(disc, cp.square(E[m])))
-            self.E = E
-        if n_walls:
-            S = cp.Variable((n_walls, n_steps), name='wall_slack', nonneg=True)
-            wn = param('wall_n', (n_walls, 2))
-            wb = param('wall_b', (n_walls,))
-            for w in range(n_walls):
-                cons.append(wn[w, 0] * nxt[:, 0] + wn[w, 1] * nxt[:, 1] + S[w] >= wb[w])
-            objective = objective + wall_slack_weight * (cp.sum(S) + cp.sum_squares(S))
-        if budget:
-            w1, w2, w3 = cost.inconvenience_weights
-            g4 = param('goal4', (4,))
-            bound = param('budget', ())
-            c_expr = (w1 * cp.sum_squares(nxt[:, :2] - now[:, :2])
-                      + w2 * cp.sum_squares(X[1:n_steps, 3] - X[:n_steps - 1, 3])
-                      + w3 * cp.sum_squares(X[n_steps] - g4))
-            if soft_budget:
-                slack = cp.Variable(nonneg=True, name='budget_slack')
-                cons.append(c_expr <= bound + slack)
-                objective = objective + SOFT_BUDGET_PENALTY * slack
-            else:
-                cons.append(c_expr <= bound)
-        self.problem = cp.Problem(cp.Minimize(objective), cons)
-        if not self.problem.is_dpp():      # pragma: no cover - a modelling error
-            raise AssertionError('reference problem is not DPP: it would recompile per solve')
-        self.par = par
-        self.compiled = False
+            objective = objective + cost.trust_weight * (cp.sum_squares(X[1:] - par['lin_x'])
+                                                         + cp.sum_squares(U - par['lin_u']))
+        return objective
+
+    def _collision_rows(self, cp: Any, cons: list[Any], objective: Any) -> Any:
+        """Append the linearised collision rows to ``cons``; return objective + their slack."""
+        cost, n_others, n_steps, nxt = self.cost, self.M, self.N, self.X[1:]
+        E = cp.Variable((n_others, n_steps), name='collision_slack', nonneg=True)
+        gx = self._param(cp, 'col_gx', (n_others, n_steps))
+        gy = self._param(cp, 'col_gy', (n_others, n_steps))
+        h = self._param(cp, 'col_h', (n_others, n_steps))
+        disc = cost.slack_weight * cost.slack_discount ** np.arange(1, n_steps + 1)
+        for m in range(n_others):
+            cons.append(cp.multiply(gx[m], nxt[:, 0]) + cp.multiply(gy[m], nxt[:, 1])
+                        + E[m] >= h[m])
+            objective = objective + cp.sum(cp.multiply(disc, cp.square(E[m])))
+        self.E = E
+        return objective
+
+    def _wall_rows(self, cp: Any, cons: list[Any], objective: Any,
+                   wall_slack_weight: float) -> Any:
+        """Append the wall rows to ``cons``; return objective + their slack cost."""
+        n_walls, nxt = self.W, self.X[1:]
+        S = cp.Variable((n_walls, self.N), name='wall_slack', nonneg=True)
+        wn = self._param(cp, 'wall_n', (n_walls, 2))
+        wb = self._param(cp, 'wall_b', (n_walls,))
+        for w in range(n_walls):
+            cons.append(wn[w, 0] * nxt[:, 0] + wn[w, 1] * nxt[:, 1] + S[w] >= wb[w])
+        return objective + wall_slack_weight * (cp.sum(S) + cp.sum_squares(S))
+
+    def _budget_row(self, cp: Any, cons: list[Any], objective: Any, soft_budget: bool) -> Any:
+        """Append the exact budget row c(tau) <= bound (+ slack if soft); return the objective."""
+        n_steps, X = self.N, self.X
+        now, nxt = X[:-1], X[1:]
+        w1, w2, w3 = self.cost.inconvenience_weights
+        g4 = self._param(cp, 'goal4', (4,))
+        bound = self._param(cp, 'budget', ())
+        c_expr = (w1 * cp.sum_squares(nxt[:, :2] - now[:, :2])
+                  + w2 * cp.sum_squares(X[1:n_steps, 3] - X[:n_steps - 1, 3])
+                  + w3 * cp.sum_squares(X[n_steps] - g4))
+        if soft_budget:
+            slack = cp.Variable(nonneg=True, name='budget_slack')
+            cons.append(c_expr <= bound + slack)
+            return objective + SOFT_BUDGET_PENALTY * slack
+        cons.append(c_expr <= bound)
+        return objective
 
     def solve(self, solver: str, x0: np.ndarray, goal: np.ndarray, lin: Trajectory,
               others: np.ndarray, walls: np.ndarray, budget: float | None
@@ -211,7 +245,7 @@ class _ReferenceProblem:
 
 
 class ReferenceAgentOptimizer(SCPAgent):
-    """Drop-in for ``trajopt.AgentOptimizer``: the same problems, in CVXPY, solved by ECOS."""
+    """Drop-in for ``scp.AgentOptimizer``: the same problems, in CVXPY, solved by ECOS."""
 
     def __init__(self, name: str, cost: AgentCost, limits: Limits, horizon: int, dt: float,
                  settings: SolverSettings, wall_slack_weight: float,
