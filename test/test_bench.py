@@ -1,4 +1,4 @@
-"""`python -m legible_nav bench --quick --json`: runs in under a minute, with its schema."""
+"""`bench --quick --json` runs in under a minute, with its schema; and the benchmark's parts."""
 
 import itertools
 import json
@@ -9,11 +9,19 @@ import subprocess
 import sys
 import time
 
+from legible_nav.core.planner import Planner
+from legible_nav.core.qp import TrajectoryQP
+from legible_nav.evaluation.bench_problems import Episode, problem_set, record_episode
+from legible_nav.evaluation.bench_qp import observed_solves, split_ours
+from legible_nav.evaluation.metrics import timing_stats
+from legible_nav.sim.scenarios import head_on, load_scenario_file
+import numpy as np
 import pytest
 
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 QUICK_LIMIT_S = 60.0
+ORIGINAL_SOLVE, ORIGINAL_SOLVE_BLOCKS = TrajectoryQP.solve, TrajectoryQP.solve_blocks
 
 
 @pytest.fixture(scope='module')
@@ -77,3 +85,60 @@ def test_every_qp_answer_is_within_2mm_of_the_exact_qp_answer():
     accuracy = json.loads(out.stdout)['qp_accuracy']
     assert accuracy['qps'] >= 200 and accuracy['exact_unsolved'] == 0
     assert accuracy['median_mm'] <= accuracy['p99_mm'] <= accuracy['max_mm'] <= 2.0
+
+
+# In-process pieces of the benchmark (no benchmark run).
+
+@pytest.fixture(scope='module')
+def short_episode():
+    return record_episode(head_on(140), 'ibr', seed=3, steps=3)
+
+
+def test_every_qp_solve_of_a_step_is_observed_once(short_episode):
+    seen = []
+    planner = Planner()
+    with observed_solves(lambda qp, sol, seconds: seen.append((sol.status, sol.iterations))):
+        for obs in short_episode.observations:
+            seen.clear()
+            stats = planner.plan(obs).diagnostics.qp_stats
+            # one QPStat per solve, side by side or not: the observed solves are those
+            assert seen == [(s.status, s.iterations) for s in stats] and seen
+    assert TrajectoryQP.solve is ORIGINAL_SOLVE
+    assert TrajectoryQP.solve_blocks is ORIGINAL_SOLVE_BLOCKS
+
+
+def test_the_step_split_adds_up_to_the_step(short_episode):
+    one_step = Episode(short_episode.name, short_episode.observations[:1])
+    split = split_ours([one_step], Planner)
+    parts = ('OSQP solve (ADMM iterations)',
+             'OSQP update (KKT refactorisation after new matrix values)',
+             'Python/numpy in qp.TrajectoryQP._solve (QP data, exact plan)',
+             'Python/numpy outside the QPs (SCP, SQP, IBR, planner)')
+    assert set(split) == {'step total', 'QPs per step', 'OSQP iterations per step', *parts}
+    # one step: every median is that step's own figure
+    assert sum(split[k] for k in parts) == pytest.approx(split['step total'], rel=1e-9)
+    assert all(split[k] >= 0 for k in parts[:2])
+    qps = Planner().plan(one_step.observations[0]).diagnostics.qp_stats
+    assert split['QPs per step'] == len(qps)
+    assert split['OSQP iterations per step'] == sum(s.iterations for s in qps)
+
+
+def test_the_full_problem_set_replays_every_scenario_file():
+    names = {scenario.name for scenario, *_ in problem_set(quick=False, seed=0)}
+    files = sorted((REPO_ROOT / 'config' / 'scenarios').glob('*.yaml'))
+    assert files
+    assert {load_scenario_file(path).name for path in files} <= names
+    quick = {scenario.name for scenario, *_ in problem_set(quick=True, seed=0)}
+    assert all(name.startswith('head-on') for name in quick)
+
+
+def test_timing_stats_name_their_entries_as_each_output_does():
+    assert timing_stats([3.0, 1.0, 2.0], '{}_ms') == {
+        'median_ms': 2.0, 'p95_ms': pytest.approx(2.9), 'max_ms': 3.0}
+    assert list(timing_stats([1.0], 'ours_{}_ms')) == ['ours_median_ms', 'ours_p95_ms',
+                                                       'ours_max_ms']
+    # the episode --json schema: plain names, None without times
+    assert timing_stats([]) == {'median': None, 'p95': None, 'max': None}
+    empty = timing_stats(np.array([]), 'cpu_{}_ms', math.nan)
+    assert list(empty) == ['cpu_median_ms', 'cpu_p95_ms', 'cpu_max_ms']
+    assert all(math.isnan(v) for v in empty.values())

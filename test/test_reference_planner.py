@@ -8,7 +8,7 @@ import sys
 from legible_nav.core.datatypes import Observation
 from legible_nav.core.inconvenience import convenience
 from legible_nav.core.planner import Planner
-from legible_nav.evaluation.benchmark import record_episode
+from legible_nav.evaluation.bench_problems import record_episode
 from legible_nav.evaluation.reference_planner import ReferencePlanner
 from legible_nav.sim.scenarios import head_on
 import numpy as np

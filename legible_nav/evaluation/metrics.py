@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 import math
-from typing import Any
+from typing import Any, Sequence
 
 from legible_nav.core import dynamics
 from legible_nav.core.inconvenience import convenience, goal_vector
@@ -172,13 +172,20 @@ def agent_metrics(states: np.ndarray, goal: np.ndarray, dt: float) -> dict[str, 
     }
 
 
-def timing_stats(values_ms: list[float]) -> dict[str, float | None]:
-    """median, p95 and max of planning times (ms)."""
-    if not values_ms:
-        return {'median': None, 'p95': None, 'max': None}
+def timing_stats(values_ms: Sequence[float] | np.ndarray, key: str = '{}',
+                 empty: float | None = None) -> dict[str, float | None]:
+    """
+    Return the median, p95 and max of times (ms): the one home of these statistics.
+
+    ``key`` names the entries from 'median', 'p95' and 'max' ('{}_ms' gives 'median_ms',
+    'cpu_{}_ms' gives 'cpu_median_ms'); ``empty`` is every entry's value without times.
+    """
+    names = [key.format(stat) for stat in ('median', 'p95', 'max')]
     arr = np.asarray(values_ms, float)
-    return {'median': float(np.median(arr)), 'p95': float(np.percentile(arr, 95)),
-            'max': float(arr.max())}
+    if not arr.size:
+        return dict.fromkeys(names, empty)
+    return dict(zip(names, (float(np.median(arr)), float(np.percentile(arr, 95)),
+                            float(arr.max()))))
 
 
 def episode_metrics(result) -> dict[str, Any]:
