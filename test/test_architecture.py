@@ -43,10 +43,10 @@ ALLOWED_LAYERS = {
 # Third-party libraries the core may use besides the standard library.
 CORE_LIBRARIES = {'numpy', 'scipy', 'osqp'}
 # ROS client libraries and interface packages (only nodes/ may import them). ``rosbags`` and
-# ``mcap_ros2`` are plain PyPI libraries that read and write bags without ROS.
+# ``mcap_ros2`` are plain PyPI libraries that read and write bags without ROS;
+# ``ament_index_python`` only reads the install layout (sim/data_files.py finds config there).
 ROS_PACKAGES = {'rclpy', 'builtin_interfaces', 'rcl_interfaces', 'rosgraph_msgs',
-                'rosidl_runtime_py', 'rosbag2_py', 'ament_index_python', 'launch',
-                'launch_ros', 'tf2_ros'}
+                'rosidl_runtime_py', 'rosbag2_py', 'launch', 'launch_ros', 'tf2_ros'}
 ROS_SUFFIXES = ('_msgs', '_srvs', '_interfaces')
 CLI = f'{PACKAGE}.cli'
 MAIN = f'{PACKAGE}.__main__'
