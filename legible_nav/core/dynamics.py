@@ -30,11 +30,10 @@ SERIES_TERMS = 13            # 0.25^13 / 13! < 1e-17: the series is exact to rou
 SMALL_OMEGA = SERIES_PHI / 0.1   # the same switch in rad/s at the nominal dt = 0.1 s
 
 # G_k(phi) = sum_n (i phi)^n / (n! (n + k + 1)), k = 0, 1, 2, split by the parity of n into
-# a real series and phi times another real one, both in psi = phi^2: one power table
-# [psi^m, phi psi^m], one small matrix product whose columns are (Re G_k, Im G_k) pairs, i.e.
+# a real series and phi times another real one, both in psi = phi^2: rows for
+# [psi^m, phi psi^m], columns (Re G_k, Im G_k) pairs, so that one small matrix product gives
 # G as a complex array (numpy calls, not flops, are what cost time on 25-step horizons).
 _HALF_TERMS = (SERIES_TERMS + 1) // 2
-_PSI_POWERS = np.arange(_HALF_TERMS)
 _SERIES = np.zeros((2 * _HALF_TERMS, 6))
 for _m in range(_HALF_TERMS):
     for _k in range(3):
