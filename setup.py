@@ -18,7 +18,7 @@ setup(
         ('share/' + PACKAGE + '/scripts', glob('scripts/*.sh')),
     ],
     python_requires='>=3.10',
-    install_requires=['numpy', 'scipy', 'osqp>=1.0', 'pyyaml', 'matplotlib', 'tqdm'],
+    install_requires=['numpy', 'scipy', 'osqp>=1.0,<1.2', 'pyyaml', 'matplotlib', 'tqdm'],
     extras_require={
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces', 'rosbags>=0.11,<0.12'],
         'hj': ['hj-reachability>=0.7', 'jax'],
