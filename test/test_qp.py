@@ -2,10 +2,10 @@
 
 import cvxpy as cp
 from legible_nav.core import dynamics
-from legible_nav.core.inconvenience import (budget_hessian, convenience,
-                                            convenience_and_gradient, hessian_times)
+from legible_nav.core.inconvenience import convenience, convenience_hessian
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
-from legible_nav.core.qp import QPShape, TrajectoryQP
+from legible_nav.core.qp import TrajectoryQP
+from legible_nav.core.qp_layout import QPShape
 from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
                                   straight_line_guess, Trajectory)
 import numpy as np
@@ -129,27 +129,60 @@ def test_budget_binds_in_the_tight_cases(offset, speed, factor):
     assert convenience(held.states, g4, w) == pytest.approx(budget, rel=1e-3)
 
 
+def convenience_and_gradient(states, goal4, weights):
+    """Return c(tau) and dc/dx_t for t = 0..N, written out term by term."""
+    w1, w2, w3 = weights
+    step = states[1:] - states[:-1]                  # x_{t+1} - x_t, t = 0..N-1
+    sq = step * step
+    err = states[-1] - goal4
+    value = float(w1 * sq[:, :2].sum() + w2 * sq[:-1, 3].sum() + w3 * (err @ err))
+    grad = np.zeros_like(states)
+    g_pos = (2 * w1) * step[:, :2]
+    grad[1:, :2] = g_pos
+    grad[:-1, :2] -= g_pos
+    g_v = (2 * w2) * step[:-1, 3]                    # v_{t+1} - v_t, t = 0..N-2
+    grad[1:-1, 3] = g_v
+    grad[:-2, 3] -= g_v
+    grad[-1] += (2 * w3) * err
+    return value, grad
+
+
 def test_convenience_gradient_and_hessian_match_finite_differences():
     rng = np.random.default_rng(0)
     states = rng.normal(size=(N + 1, 4))
     g4 = np.array([3.0, -1.0, 0.5, 0.0])
-    w = (1.0, 1.0, 0.1)
+    w = (1.0, 0.7, 0.1)
     value, grad = convenience_and_gradient(states, g4, w)
     assert value == pytest.approx(convenience(states, g4, w))
     eps = 1e-6
-    for t, i in [(1, 0), (5, 1), (N - 1, 3), (N, 2), (N, 3), (N - 2, 3)]:
+    for t, i in [(0, 0), (0, 3), (1, 0), (5, 1), (N - 1, 3), (N, 2), (N, 3), (N - 2, 3)]:
         d = np.zeros_like(states)
         d[t, i] = eps
         fd = (convenience(states + d, g4, w) - convenience(states - d, g4, w)) / (2 * eps)
         assert grad[t, i] == pytest.approx(fd, abs=1e-6)
-    diag, off = budget_hessian(N, w)
-    direction = np.zeros_like(states)
-    direction[1:] = rng.normal(size=(N, 4))
-    hv = hessian_times(direction, diag, off)
+    # the Hessian over all of x_0..x_N (x_0 enters the budget row's gradient)
+    hess = convenience_hessian(N, w)
+    assert hess.shape == (4 * (N + 1), 4 * (N + 1))
+    np.testing.assert_array_equal(hess, hess.T)
+    direction = rng.normal(size=(N + 1, 4))
+    hv = (hess @ direction.ravel()).reshape(N + 1, 4)
     _, g_plus = convenience_and_gradient(states + 1e-4 * direction, g4, w)
     _, g_minus = convenience_and_gradient(states - 1e-4 * direction, g4, w)
     fd = (g_plus - g_minus) / 2e-4
-    assert np.max(np.abs(hv[1:] - fd[1:])) < 1e-6
+    assert np.max(np.abs(hv - fd)) < 1e-6
+
+
+def test_convenience_is_the_quadratic_form_of_its_hessian():
+    """Pin c = x'Hx/2 - 2 w3 g . x_N + w3 |g|^2: the budget row's value and gradient use it."""
+    rng = np.random.default_rng(1)
+    g4 = np.array([3.0, -1.0, 0.5, 0.0])
+    for n_steps, w in [(N, (1.0, 1.0, 0.1)), (3, (0.3, 2.0, 5.0)), (2, (1.0, 0.0, 1.0))]:
+        hess = convenience_hessian(n_steps, w)
+        for _ in range(3):
+            states = rng.normal(size=(n_steps + 1, 4))
+            x = states.ravel()
+            quadratic = 0.5 * x @ hess @ x - 2 * w[2] * g4 @ states[-1] + w[2] * g4 @ g4
+            assert quadratic == pytest.approx(convenience(states, g4, w), rel=1e-12)
 
 
 def test_pattern_keeps_entries_that_are_zero_at_the_first_linearisation():
@@ -160,14 +193,16 @@ def test_pattern_keeps_entries_that_are_zero_at_the_first_linearisation():
     walls = np.array([[0.0, 1.0, -2.0]])
     qp.solve(x0, np.array([5.0, 0.0, 0.0]), guess.states, guess.controls, others, walls,
              budget=10.0, budget_lin=guess.states)
-    assert qp._solver is not None
+    assert qp.session.ready
+    a_first = qp.session.problem()[2]
+    assert a_first.nnz == qp.a_pattern.entries.count and (a_first.data == 0.0).any()
     # A second solve with every entry nonzero must be accepted by update() unchanged in size.
     lin = Trajectory(guess.states + 0.1, guess.controls + 0.1)
     lin.states[0] = x0
     sol = qp.solve(x0, np.array([5.0, 0.0, 0.0]), lin.states, lin.controls, others, walls,
                    budget=10.0, budget_lin=lin.states, budget_multiplier=2.0)
     assert sol.status == 'solved'
-    assert len(qp.a_perm) == qp.a_entries.count
+    assert qp.session.problem()[2].nnz == qp.a_pattern.entries.count
 
 
 def _ideal_inputs():

@@ -47,60 +47,28 @@ def _convenience_weights(n_steps: int, weights: tuple[float, float, float]) -> n
     return mask
 
 
-def convenience_and_gradient(states: np.ndarray, goal4: np.ndarray,
-                             weights: tuple[float, float, float]
-                             ) -> tuple[float, np.ndarray]:
-    """c(tau) and dc/dx_t for t = 0..N (row 0 is unused: x_0 is fixed)."""
-    w1, w2, w3 = weights
-    step = states[1:] - states[:-1]                  # x_{t+1} - x_t, t = 0..N-1
-    sq = step * step
-    err = states[-1] - goal4
-    value = float(w1 * sq[:, :2].sum() + w2 * sq[:-1, 3].sum() + w3 * (err @ err))
-    grad = np.zeros_like(states)
-    g_pos = (2 * w1) * step[:, :2]
-    grad[1:, :2] = g_pos
-    grad[:-1, :2] -= g_pos
-    g_v = (2 * w2) * step[:-1, 3]                    # v_{t+1} - v_t, t = 0..N-2
-    grad[1:-1, 3] = g_v
-    grad[:-2, 3] -= g_v
-    grad[-1] += (2 * w3) * err
-    return value, grad
-
-
-def budget_hessian(n_steps: int, weights: tuple[float, float, float]
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def convenience_hessian(n_steps: int, weights: tuple[float, float, float]) -> np.ndarray:
     """
-    Return the Hessian of c over x_1..x_N: its diagonal and off-diagonal entries.
+    Return the Hessian of c over x_0..x_N: (4 (N+1), 4 (N+1)), x_t in rows 4t..4t+3.
 
-    The diagonal as (N, 4), the off-diagonal entries in the order of the 'budget_off'
-    pattern block (px_t-px_{t+1}, py_t-py_{t+1}, v_t-v_{t+1}).
+    c is quadratic, so the Hessian H is constant and c = x'Hx/2 - 2 w3 g . x_N + w3 |g|^2.
+    Each squared difference w (s_b - s_a)^2 adds 2 w to the diagonal at a and b and -2 w at
+    (a, b) and (b, a); x_0 enters the first differences.
     """
     w1, w2, w3 = weights
-    diag = np.zeros((n_steps, 4))
-    t = np.arange(1, n_steps + 1)
-    diag[:, 0] = diag[:, 1] = 2 * w1 * (1 + (t <= n_steps - 1))
-    diag[:, 3] = 2 * w2 * ((t <= n_steps - 1).astype(float) + (t <= n_steps - 2))
-    diag[-1] += 2 * w3 * np.array([1.0, 1.0, 1.0, 1.0])
-    off = np.concatenate([np.full(n_steps - 1, -2 * w1), np.full(n_steps - 1, -2 * w1),
-                          np.full(n_steps - 2, -2 * w2)])
-    return diag, off
-
-
-def hessian_times(states: np.ndarray, diag: np.ndarray, off: np.ndarray) -> np.ndarray:
-    """(Hessian of c) @ x over x_1..x_N, returned as (N+1, 4) with row 0 zero."""
-    n_steps = len(states) - 1
-    x = states[1:]
-    out = np.zeros_like(states)
-    hx = diag * x
-    k = n_steps - 1
-    for comp, o in ((0, off[:k]), (1, off[k:2 * k])):
-        hx[:-1, comp] += o * x[1:, comp]
-        hx[1:, comp] += o * x[:-1, comp]
-    ov = off[2 * k:]
-    hx[:-2, 3] += ov * x[1:-1, 3]
-    hx[1:-1, 3] += ov * x[:-2, 3]
-    out[1:] = hx
-    return out
+    size = 4 * (n_steps + 1)
+    hess = np.zeros((size, size))
+    diagonal = np.zeros((n_steps + 1, 4))
+    # w1 |p_{t+1} - p_t|^2 for t = 0..N-1, w2 (v_{t+1} - v_t)^2 for t = 0..N-2
+    for comp, weight, pairs in ((0, w1, n_steps), (1, w1, n_steps), (3, w2, n_steps - 1)):
+        diagonal[:pairs, comp] += 2 * weight
+        diagonal[1:pairs + 1, comp] += 2 * weight
+        first = 4 * np.arange(pairs) + comp
+        hess[first, first + 4] -= 2 * weight
+        hess[first + 4, first] -= 2 * weight
+    diagonal[-1] += 2 * w3                   # w3 |x_N - g|^2
+    hess[np.diag_indices(size)] = diagonal.ravel()
+    return hess
 
 
 def inconvenience_budget(rho: float | None, ideal_states: np.ndarray, goal: np.ndarray,

@@ -20,7 +20,8 @@ from legible_nav.core import dynamics
 from legible_nav.core.datatypes import QPStat, SOLVED_STATUSES
 from legible_nav.core.inconvenience import convenience, goal_vector
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
-from legible_nav.core.qp import QPShape, QPSolution, TrajectoryQP
+from legible_nav.core.qp import QPSolution, TrajectoryQP
+from legible_nav.core.qp_layout import QPShape
 import numpy as np
 
 

@@ -8,8 +8,7 @@ recorded episodes of ``bench_problems``.
 
 ``observed_solves`` wraps only TrajectoryQP's public ``solve`` and ``solve_blocks``. What is
 read of a QP after its solve is in ``_osqp_info``, ``_qp_data`` and ``_osqp_primal``, the only
-places that know TrajectoryQP's internals (its OSQP solver object, its CSC arrays, its last
-budget multiplier).
+places that read the QP's OSQP session (``TrajectoryQP.session``).
 """
 
 from __future__ import annotations
@@ -75,22 +74,18 @@ def observed_solves(after: SolveObserver) -> Iterator[None]:
 
 def _osqp_info(qp: TrajectoryQP) -> Any | None:
     """Return OSQP's info of the last solve (None when the QP dropped its solver: a failure)."""
-    return None if qp._solver is None else qp._solver.info
+    return qp.session.info if qp.session.ready else None
 
 
 def _qp_data(qp: TrajectoryQP) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix,
                                         np.ndarray, np.ndarray]:
     """Return (P, q, A, l, u) of the QP's last solve (the vectors copied)."""
-    lam = qp._last_lam
-    px = qp.px_base + lam * qp.px_hess if lam > 0 else qp.px_base
-    p_mat = sp.csc_matrix((px, qp.p_indices, qp.p_indptr), shape=(qp.n, qp.n))
-    a_mat = sp.csc_matrix((qp.ax, qp.a_indices, qp.a_indptr), shape=(qp.m, qp.n))
-    return p_mat, qp.q.copy(), a_mat, qp.lo.copy(), qp.hi.copy()
+    return qp.session.problem()
 
 
 def _osqp_primal(qp: TrajectoryQP) -> np.ndarray:
     """Return OSQP's primal answer of the last solve (before the exact plan clean-up)."""
-    return qp._solver.solution.x
+    return qp.session.solution.x
 
 
 def split_ours(episodes: list[Episode], make_ours: Callable[[], Any]) -> dict[str, float]:
