@@ -1,7 +1,11 @@
-"""Parameters: presets as in the paper, validation names the parameter and its range."""
+"""Parameters: presets as in the paper; the one schema, whose checks name parameter and range."""
 
-from legible_nav.core.params import (AgentCost, human_preset, Limits, method_preset, PlannerParams,
-                                     with_overrides)
+import dataclasses
+import math
+
+from legible_nav.core.params import (AgentCost, check_range, field_spec, human_preset, Limits,
+                                     method_preset, none_for_negative, PlannerParams,
+                                     SafetyParams, SolverSettings, with_overrides)
 import pytest
 
 
@@ -54,3 +58,90 @@ def test_unknown_override_is_named_by_its_whole_quoted_dotted_key(key):
     with pytest.raises(ValueError) as err:
         with_overrides(method_preset('ours'), {key: 1})
     assert str(err.value) == f"unknown planner parameter '{key}'"
+
+
+PARAMS_CLASSES = (PlannerParams, AgentCost, Limits, SolverSettings, SafetyParams)
+# Fields whose bound depends on another field: the companion values that let each static
+# bound of the schema be reached.
+COMPANIONS = {'v_min': {'v_max': 10.0}, 'brake_radius': {'trigger_radius': 10.0}}
+
+
+def bounded_fields():
+    """(class, field, spec) of every field with a numeric range."""
+    return [(cls, f, field_spec(f)) for cls in PARAMS_CLASSES for f in dataclasses.fields(cls)
+            if field_spec(f).has_range]
+
+
+def value_like(default, x):
+    """Return x as the field takes it: for each element of a tuple, an int for an int."""
+    if isinstance(default, tuple):
+        return tuple(float(x) for _ in default)
+    return int(x) if isinstance(default, int) else float(x)
+
+
+@pytest.mark.parametrize('cls', PARAMS_CLASSES)
+def test_every_field_has_a_spec_with_a_description_and_its_default_in_range(cls):
+    for f in dataclasses.fields(cls):
+        spec = field_spec(f)
+        assert spec.doc.strip(), f.name
+        default = getattr(cls(), f.name)
+        if dataclasses.is_dataclass(default) or isinstance(default, bool):
+            assert not spec.has_range, f.name
+        else:
+            assert spec.has_range, f.name
+            spec.check(f.name, default)
+
+
+@pytest.mark.parametrize('cls, f, spec', bounded_fields(),
+                         ids=lambda x: getattr(x, 'name', getattr(x, '__name__', '')))
+def test_each_bound_is_refused_exactly_when_the_schema_says_it_is_open(cls, f, spec):
+    default = getattr(cls(), f.name)
+
+    def make(x):
+        return cls(**{f.name: value_like(default, x), **COMPANIONS.get(f.name, {})})
+
+    for bound, is_open in ((spec.low, spec.low_open), (spec.high, spec.high_open)):
+        if is_open:
+            with pytest.raises(ValueError, match=rf'parameter {f.name}\b.*allowed range'):
+                make(bound)
+        else:
+            make(bound)
+    step = 1 if isinstance(default, int) and not isinstance(default, bool) else 1e-9
+    for outside in (spec.low - max(step, abs(spec.low) * 1e-6),
+                    spec.high + max(step, abs(spec.high) * 1e-6)):
+        with pytest.raises(ValueError, match=rf'parameter {f.name}\b.*allowed range'):
+            make(outside)
+
+
+def test_range_messages_name_the_parameter_with_open_and_closed_ends():
+    with pytest.raises(ValueError) as err:
+        Limits(omega_max=0.0)
+    assert str(err.value) == \
+        'parameter omega_max = 0.0 is outside the allowed range (0.0, 10.0]'
+    with pytest.raises(ValueError) as err:
+        SolverSettings(max_iter=5)
+    assert str(err.value) == 'parameter max_iter = 5 is outside the allowed range [10, 1000000]'
+    with pytest.raises(ValueError) as err:
+        AgentCost(goal_weights=(1.0, -1.0))
+    assert str(err.value) == \
+        'parameter goal_weights[1] = -1.0 is outside the allowed range [0.0, 1000000.0]'
+    with pytest.raises(ValueError) as err:
+        check_range('rate', 0.0, 0.0, 100.0, low_open=True, high_open=True, number_format='g')
+    assert str(err.value) == 'parameter rate = 0.0 is outside the allowed range (0, 100)'
+    check_range('x', math.inf, 0.0, math.inf)          # an unbounded range takes infinity
+    with pytest.raises(ValueError):
+        check_range('x', math.nan, 0.0, math.inf)
+
+
+def test_dependent_bounds_are_checked_after_the_ranges():
+    with pytest.raises(ValueError, match=r'parameter v_max = 1.0 .* \(2.0, 10.0\]'):
+        Limits(v_min=2.0, v_max=1.0)
+    with pytest.raises(ValueError, match=r'parameter brake_radius = 0.6 .* \[0.0, 0.5\]'):
+        SafetyParams(trigger_radius=0.5, brake_radius=0.6)
+
+
+def test_budget_is_optional_and_a_negative_number_stands_for_none():
+    assert AgentCost(budget=None).budget is None
+    assert none_for_negative(AgentCost, {'budget': -0.5, 'markup': -1.0}) == \
+        {'budget': None, 'markup': -1.0}
+    assert none_for_negative(AgentCost, {'budget': 0.0}) == {'budget': 0.0}

@@ -83,7 +83,7 @@ import time
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import validate_observation
 from legible_nav.core.datatypes import Observation, PlanResult, QPStat, SOLVED_STATUSES
-from legible_nav.core.params import _check, method_preset, PlannerParams
+from legible_nav.core.params import check_range as _check, method_preset, PlannerParams
 from legible_nav.core.planner import Planner
 from legible_nav.core.prediction import constant_velocity_states
 import numpy as np

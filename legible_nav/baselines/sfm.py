@@ -55,7 +55,7 @@ import time
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import validate_observation
 from legible_nav.core.datatypes import Observation, PlanDiagnostics, PlanResult, Wall
-from legible_nav.core.params import _check, Limits
+from legible_nav.core.params import check_range as _check, Limits
 from legible_nav.core.prediction import constant_velocity_states
 import numpy as np
 

@@ -19,51 +19,152 @@ from typing import Any
 METHODS = ('ours', 'oc', 'vibr')
 HUMAN_PLANNER_MODELS = ('ibr', 'oc', 'less_cooperative', 'unaware')
 
+#: Key of a field's ``Spec`` in its dataclass ``metadata``.
+SPEC = 'legible_nav.spec'
 
-def _check(name: str, value: float, low: float, high: float, *,
-           low_open: bool = False, high_open: bool = False) -> None:
-    """Raise ValueError naming the parameter and its allowed range when value is outside."""
+
+def range_text(low: float, high: float, *, low_open: bool = False, high_open: bool = False,
+               number_format: str = '') -> str:
+    """Write a range as '[low, high]', '(low, high]'... (format '' prints the values as str)."""
+    lo = '(' if low_open else '['
+    hi = ')' if high_open else ']'
+    return f'{lo}{low:{number_format}}, {high:{number_format}}{hi}'
+
+
+def check_range(name: str, value: float, low: float, high: float, *,
+                low_open: bool = False, high_open: bool = False,
+                number_format: str = '') -> None:
+    """
+    Raise ValueError naming the parameter and its allowed range when value is outside.
+
+    ``number_format`` formats the bounds in the message ('' as str; the ROS nodes pass 'g',
+    as their parameter descriptors print them).
+    """
     ok = math.isfinite(value) if not math.isinf(high) else not math.isnan(value)
     ok = ok and (value > low if low_open else value >= low)
     ok = ok and (value < high if high_open else value <= high)
     if not ok:
-        lo = '(' if low_open else '['
-        hi = ')' if high_open else ']'
-        raise ValueError(f'parameter {name} = {value!r} is outside the allowed range '
-                         f'{lo}{low}, {high}{hi}')
+        allowed = range_text(low, high, low_open=low_open, high_open=high_open,
+                             number_format=number_format)
+        raise ValueError(f'parameter {name} = {value!r} is outside the allowed range {allowed}')
+
+
+@dataclass(frozen=True)
+class Spec:
+    """
+    What one tunable means and which values it takes: the one home of both.
+
+    Each dataclass below keeps its fields' specs in their ``metadata`` (``spec(...)``); its
+    ``__post_init__`` checks every range (``check_fields``), and the planner node derives its
+    ROS parameter descriptors from the same specs. ``low``/``high`` None: no numeric range (a
+    flag). A tuple-valued field checks each element against the range. ``optional``: None is
+    allowed too and switches the term off; where only a number can be given (ROS parameters,
+    dotted overrides), a negative number stands for None. Bounds that depend on another field
+    (v_max > v_min) are explicit checks in ``__post_init__``, after the ranges.
+    """
+
+    doc: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    optional: bool = False
+
+    @property
+    def has_range(self) -> bool:
+        """Tell whether the spec restricts the value to a numeric range."""
+        return self.low is not None and self.high is not None
+
+    def range_text(self, number_format: str = '') -> str:
+        """Write the allowed range, e.g. '(0.0, 10.0]'."""
+        return range_text(self.low, self.high, low_open=self.low_open,
+                          high_open=self.high_open, number_format=number_format)
+
+    def check(self, name: str, value: Any) -> None:
+        """Raise ValueError naming the parameter when value (each element of a tuple) is out."""
+        if not self.has_range or (value is None and self.optional):
+            return
+        if isinstance(value, tuple):
+            for i, element in enumerate(value):
+                self.check(f'{name}[{i}]', element)
+            return
+        check_range(name, value, self.low, self.high, low_open=self.low_open,
+                    high_open=self.high_open)
+
+
+def spec(low: float | None = None, high: float | None = None, *, doc: str,
+         low_open: bool = False, high_open: bool = False,
+         optional: bool = False) -> dict[str, Spec]:
+    """Return a field's ``metadata`` holding its Spec (range, open ends, meaning)."""
+    return {SPEC: Spec(doc, low, high, low_open, high_open, optional)}
+
+
+def field_spec(f: dataclasses.Field) -> Spec:
+    """Return the Spec of a dataclass field; TypeError when the field has none."""
+    try:
+        return f.metadata[SPEC]
+    except KeyError:
+        raise TypeError(f'field {f.name} has no spec (legible_nav.core.params.spec)') from None
+
+
+def check_fields(instance: Any) -> None:
+    """Check every field of a dataclass instance that has a Spec with a range, in order."""
+    for f in dataclasses.fields(instance):
+        if SPEC in f.metadata:
+            f.metadata[SPEC].check(f.name, getattr(instance, f.name))
+
+
+def none_for_negative(cls: type, values: dict[str, Any]) -> dict[str, Any]:
+    """Return values with None for a negative number given to an optional field of cls."""
+    optional = {f.name for f in dataclasses.fields(cls)
+                if SPEC in f.metadata and f.metadata[SPEC].optional}
+    return {k: (None if k in optional and v is not None and v < 0 else v)
+            for k, v in values.items()}
 
 
 @dataclass(frozen=True)
 class Limits:
-    """Control and speed limits, common to every agent and method (algorithm.md §1)."""
+    """Control and speed limits, common to every agent and method (docs/algorithm.md §1)."""
 
-    omega_max: float = 1.0
-    accel_max: float = 1.5
-    v_min: float = 0.0
-    v_max: float = 1.5
+    omega_max: float = field(default=1.0, metadata=spec(
+        0.0, 10.0, low_open=True, doc='yaw-rate limit (rad/s)'))
+    accel_max: float = field(default=1.5, metadata=spec(
+        0.0, 20.0, low_open=True, doc='acceleration limit (m/s^2)'))
+    v_min: float = field(default=0.0, metadata=spec(-5.0, 5.0, doc='lowest speed (m/s)'))
+    v_max: float = field(default=1.5, metadata=spec(
+        -5.0, 10.0, low_open=True, doc='highest speed (m/s), > v_min'))
 
     def __post_init__(self) -> None:
-        _check('omega_max', self.omega_max, 0.0, 10.0, low_open=True)
-        _check('accel_max', self.accel_max, 0.0, 20.0, low_open=True)
-        _check('v_min', self.v_min, -5.0, 5.0)
-        _check('v_max', self.v_max, self.v_min, 10.0, low_open=True)
+        check_fields(self)
+        check_range('v_max', self.v_max, self.v_min, 10.0, low_open=True)
 
 
 @dataclass(frozen=True)
 class AgentCost:
     """One agent's trajectory optimisation problem (paper Problems 2 and 3)."""
 
-    control_weights: tuple[float, float] = (1.0, 1.0)   # R = diag(w_omega, w_a)
-    markup: float = 1.05                 # mu: running control cost weighted mu^(t+1)
-    goal_weights: tuple[float, float] = (10.0, 10.0)    # Q_N on the final position
-    trust_weight: float = 5.0            # beta: proximal cost around the previous iterate
-    slack_weight: float = 150.0          # gamma_0 on collision slack squared
-    slack_discount: float = 0.98         # gamma: slack at step t weighted gamma^t
-    budget: float | None = 0.2           # rho; None switches the inconvenience budget off
-    collision_radius: float = 1.0        # r: sum of both agents' radii
-    inconvenience_weights: tuple[float, float, float] = (1.0, 1.0, 0.1)
-    ideal_iterations: int = 3            # SCP iterations of the ideal problem
-    follower_iterations: int = 1         # SCP iterations per follower solve (per IBR round)
+    control_weights: tuple[float, float] = field(default=(1.0, 1.0), metadata=spec(
+        0.0, 1e6, doc='R = diag(w_omega, w_a) of the running control cost'))
+    markup: float = field(default=1.05, metadata=spec(
+        0.5, 2.0, doc='markup mu: running control cost weighted mu^(t+1)'))
+    goal_weights: tuple[float, float] = field(default=(10.0, 10.0), metadata=spec(
+        0.0, 1e6, doc='Q_N on the final position [wx, wy]'))
+    trust_weight: float = field(default=5.0, metadata=spec(
+        0.0, 1e6, doc='beta, proximal cost around the previous iterate'))
+    slack_weight: float = field(default=150.0, metadata=spec(
+        0.0, 1e7, doc='gamma_0 on collision slack squared'))
+    slack_discount: float = field(default=0.98, metadata=spec(
+        0.0, 1.0, low_open=True, doc='gamma: slack at step t weighted gamma^t'))
+    budget: float | None = field(default=0.2, metadata=spec(
+        0.0, 100.0, optional=True, doc='inconvenience budget rho; negative = off'))
+    collision_radius: float = field(default=1.0, metadata=spec(
+        0.0, 10.0, doc='collision radius r = sum of both radii (m)'))
+    inconvenience_weights: tuple[float, float, float] = field(
+        default=(1.0, 1.0, 0.1), metadata=spec(0.0, 1e6, doc='convenience weights [w1, w2, w3]'))
+    ideal_iterations: int = field(default=3, metadata=spec(
+        1, 50, doc='SCP iterations of the ideal problem'))
+    follower_iterations: int = field(default=1, metadata=spec(
+        1, 50, doc='SCP iterations per follower solve (per IBR round)'))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'control_weights', tuple(float(w) for w in self.control_weights))
@@ -74,21 +175,7 @@ class AgentCost:
             raise ValueError('control_weights and goal_weights take two values each')
         if len(self.inconvenience_weights) != 3:
             raise ValueError('inconvenience_weights takes three values [w1, w2, w3]')
-        for i, w in enumerate(self.control_weights):
-            _check(f'control_weights[{i}]', w, 0.0, 1e6)
-        for i, w in enumerate(self.goal_weights):
-            _check(f'goal_weights[{i}]', w, 0.0, 1e6)
-        for i, w in enumerate(self.inconvenience_weights):
-            _check(f'inconvenience_weights[{i}]', w, 0.0, 1e6)
-        _check('markup', self.markup, 0.5, 2.0)
-        _check('trust_weight', self.trust_weight, 0.0, 1e6)
-        _check('slack_weight', self.slack_weight, 0.0, 1e7)
-        _check('slack_discount', self.slack_discount, 0.0, 1.0, low_open=True)
-        if self.budget is not None:
-            _check('budget', self.budget, 0.0, 100.0)
-        _check('collision_radius', self.collision_radius, 0.0, 10.0)
-        _check('ideal_iterations', self.ideal_iterations, 1, 50)
-        _check('follower_iterations', self.follower_iterations, 1, 50)
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -97,19 +184,18 @@ class SolverSettings:
 
     # 5e-6: every recorded closed-loop QP answer within 2 mm (p99 0.3 mm) of the exact QP
     # answer (docs/performance.md); looser costs accuracy, tighter costs iterations
-    eps_abs: float = 5e-6
-    eps_rel: float = 5e-6
-    max_iter: int = 4000
-    check_termination: int = 5
-    polishing: bool = False
-    budget_iterations: int = 6           # most SQP corrections of the budget per solve
+    eps_abs: float = field(default=5e-6, metadata=spec(
+        0.0, 1.0, low_open=True, doc='OSQP absolute tolerance'))
+    eps_rel: float = field(default=5e-6, metadata=spec(0.0, 1.0, doc='OSQP relative tolerance'))
+    max_iter: int = field(default=4000, metadata=spec(10, 10**6, doc='OSQP iteration limit'))
+    check_termination: int = field(default=5, metadata=spec(
+        1, 1000, doc='OSQP termination check interval'))
+    polishing: bool = field(default=False, metadata=spec(doc='OSQP solution polishing'))
+    budget_iterations: int = field(default=6, metadata=spec(
+        1, 100, doc='most SQP corrections of the budget per solve'))
 
     def __post_init__(self) -> None:
-        _check('eps_abs', self.eps_abs, 0.0, 1.0, low_open=True)
-        _check('eps_rel', self.eps_rel, 0.0, 1.0)
-        _check('max_iter', self.max_iter, 10, 10**6)
-        _check('check_termination', self.check_termination, 1, 1000)
-        _check('budget_iterations', self.budget_iterations, 1, 100)
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -124,53 +210,63 @@ class SafetyParams:
     without the inconvenience budget.
     """
 
-    enabled: bool = False
-    trigger_radius: float = 0.95         # m: a plan this close to a prediction is re-solved
-    radius: float = 1.05                 # m: collision radius of the re-solve
-    check_time: float = 1.0              # s: how far ahead the predictions are trusted
-    slack_weight: float = 1000.0         # gamma_0 of the re-solve (vIBR's value)
-    iterations: int = 2                  # SCP iterations of the re-solve
-    brake_radius: float = 0.5            # m: still closer than this: brake if that helps
+    enabled: bool = field(default=False, metadata=spec(
+        doc='safety layer: re-plan against constant-velocity predictions'))
+    trigger_radius: float = field(default=0.95, metadata=spec(
+        0.0, 10.0, low_open=True, doc='a plan this close to a prediction is re-solved (m)'))
+    radius: float = field(default=1.05, metadata=spec(
+        0.0, 10.0, low_open=True, doc='collision radius of the re-solve: clearance wanted '
+        'from the predictions (m)'))
+    check_time: float = field(default=1.0, metadata=spec(
+        0.0, 60.0, low_open=True, doc='how far ahead the predictions are trusted (s)'))
+    slack_weight: float = field(default=1000.0, metadata=spec(
+        0.0, 1e7, low_open=True, doc="gamma_0 of the re-solve (vIBR's value)"))
+    iterations: int = field(default=2, metadata=spec(1, 20, doc='SCP iterations of the re-solve'))
+    brake_radius: float = field(default=0.5, metadata=spec(
+        0.0, 10.0, doc='still closer than this: brake if that helps (m), <= trigger_radius'))
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ValueError(f'parameter enabled = {self.enabled!r} must be true or false')
-        _check('trigger_radius', self.trigger_radius, 0.0, 10.0, low_open=True)
-        _check('radius', self.radius, 0.0, 10.0, low_open=True)
-        _check('check_time', self.check_time, 0.0, 60.0, low_open=True)
-        _check('slack_weight', self.slack_weight, 0.0, 1e7, low_open=True)
-        _check('iterations', self.iterations, 1, 20)
-        _check('brake_radius', self.brake_radius, 0.0, self.trigger_radius)
+        check_fields(self)
+        check_range('brake_radius', self.brake_radius, 0.0, self.trigger_radius)
 
 
 @dataclass(frozen=True)
 class PlannerParams:
     """One agent's IBR planner."""
 
-    dt: float = 0.1
-    horizon: int = 25
-    ibr_rounds: int = 3                  # K
-    ibr_tolerance: float = 0.0           # stop early when no plan moves more (m); 0 = never
-    respond: bool = True                 # False (OC): the others keep their ideal plans
-    ego: AgentCost = field(default_factory=AgentCost)
-    other: AgentCost = field(default_factory=AgentCost)
-    limits: Limits = field(default_factory=Limits)
-    solver: SolverSettings = field(default_factory=SolverSettings)
-    wall_slack_weight: float = 1e4       # heavy, so walls hold unless infeasible
-    max_planning_ms: float = 0.0         # deadline for one step; 0 = none
-    safety: SafetyParams = field(default_factory=SafetyParams)
+    dt: float = field(default=0.1, metadata=spec(
+        0.0, 1.0, low_open=True, doc='planner time step (s)'))
+    horizon: int = field(default=25, metadata=spec(2, 400, doc='planning horizon N (steps)'))
+    ibr_rounds: int = field(default=3, metadata=spec(1, 50, doc='IBR rounds K'))
+    ibr_tolerance: float = field(default=0.0, metadata=spec(
+        0.0, 10.0, doc='stop IBR early when no plan moves more (m); 0 = never'))
+    respond: bool = field(default=True, metadata=spec(
+        doc='modelled humans respond to the robot (false = OC: they keep their ideal plans)'))
+    ego: AgentCost = field(default_factory=AgentCost, metadata=spec(
+        doc="the agent's own problem"))
+    other: AgentCost = field(default_factory=AgentCost, metadata=spec(
+        doc='the problem it assumes for each agent it interacts with'))
+    limits: Limits = field(default_factory=Limits, metadata=spec(
+        doc='control and speed limits, common to every agent'))
+    solver: SolverSettings = field(default_factory=SolverSettings, metadata=spec(
+        doc='OSQP settings'))
+    wall_slack_weight: float = field(default=1e4, metadata=spec(
+        0.0, 1e9, low_open=True, doc='weight of the wall-constraint slack (heavy, so walls '
+        'hold unless infeasible)'))
+    max_planning_ms: float = field(default=0.0, metadata=spec(
+        0.0, 1e6, doc='deadline per planning step (ms): no IBR round starts that would end '
+        'after it; 0 = none'))
+    safety: SafetyParams = field(default_factory=SafetyParams, metadata=spec(
+        doc='the safety layer beyond the paper'))
 
     def __post_init__(self) -> None:
-        _check('dt', self.dt, 0.0, 1.0, low_open=True)
-        _check('horizon', self.horizon, 2, 400)
-        _check('ibr_rounds', self.ibr_rounds, 1, 50)
-        _check('ibr_tolerance', self.ibr_tolerance, 0.0, 10.0)
-        _check('wall_slack_weight', self.wall_slack_weight, 0.0, 1e9, low_open=True)
-        _check('max_planning_ms', self.max_planning_ms, 0.0, 1e6)
+        check_fields(self)
 
 
 def method_preset(name: str) -> PlannerParams:
-    """Return the robot planner of algorithm.md §5: 'ours', 'oc' or 'vibr'."""
+    """Return the robot planner of docs/algorithm.md §5: 'ours', 'oc' or 'vibr'."""
     if name == 'ours':
         ego = AgentCost()
         return PlannerParams(ego=ego, other=ego)
@@ -185,7 +281,7 @@ def method_preset(name: str) -> PlannerParams:
 
 
 def human_preset(name: str) -> PlannerParams:
-    """Return a simulated human's planner (algorithm.md §6), from the human's side."""
+    """Return a simulated human's planner (docs/algorithm.md §6), from the human's side."""
     if name == 'ibr':
         ego = AgentCost(control_weights=(1.0, 0.3))
         return PlannerParams(ego=ego, other=replace(ego, control_weights=(1.0, 0.0)))
@@ -231,8 +327,7 @@ def with_overrides(params: PlannerParams, overrides: dict[str, Any]) -> PlannerP
                 dotted = f'{head}.{k}'
                 raise ValueError(f'unknown planner parameter {dotted!r}')
         if head in ('ego', 'other'):
-            sub = {k: (None if k == 'budget' and v is not None and v < 0 else v)
-                   for k, v in sub.items()}
+            sub = none_for_negative(type(child), sub)
         top[head] = replace(child, **sub)
     return replace(params, **top)
 

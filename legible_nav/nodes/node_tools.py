@@ -1,5 +1,5 @@
 """
-Small helpers every legible_nav node uses: parameters, log throttling, shutdown races.
+Small helpers of the legible_nav nodes: parameters, goal topics, throttling, shutdown races.
 
 Parameters: rclpy rejects an out-of-range or wrongly typed override at declaration with its own
 exceptions; these helpers turn them into ``ValueError('parameter NAME = VALUE is outside the
@@ -14,11 +14,15 @@ import math
 import time
 from typing import Any, Callable
 
+from geometry_msgs.msg import PoseStamped
+from legible_nav.core.params import check_range as core_check_range, range_text
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 
 def _override(node: Node, name: str) -> Any:
@@ -28,27 +32,34 @@ def _override(node: Node, name: str) -> Any:
     return None if param is None else param.value
 
 
-def _range_text(low: float | None, high: float | None) -> str:
-    lo = '-inf' if low is None else f'{low:g}'
-    hi = 'inf' if high is None else f'{high:g}'
-    return f'[{lo}, {hi}]'
+def _range_text(low: float | None, high: float | None, low_open: bool = False,
+                high_open: bool = False) -> str:
+    return range_text(-math.inf if low is None else low, math.inf if high is None else high,
+                      low_open=low_open, high_open=high_open, number_format='g')
 
 
 def declare(node: Node, name: str, default: Any, description: str, *,
-            low: float | None = None, high: float | None = None,
-            choices: tuple[str, ...] | None = None, read_only: bool = False) -> Any:
+            low: float | None = None, high: float | None = None, low_open: bool = False,
+            high_open: bool = False, choices: tuple[str, ...] | None = None,
+            read_only: bool = False) -> Any:
     """
     Declare one parameter and return its value; raise ValueError on a bad override.
 
     A default given as a ``Parameter.Type`` declares the parameter without a value (an
-    optional string array, say); its value is then None unless overridden.
+    optional string array, say); its value is then None unless overridden. A numeric range
+    [low, high] becomes the descriptor's range; for an array it holds for each element and is
+    only stated. ROS ranges are closed: with ``low_open``/``high_open`` the descriptor still
+    allows the bound itself and only ``additional_constraints`` says "(low, high]"; the
+    caller refuses the bound (the core's dataclasses do for their fields, or ``check_range``).
     """
     text = description
     if choices:
         text += f" (one of: {', '.join(choices)})"
     descriptor = ParameterDescriptor(description=text, read_only=read_only)
+    allowed = _range_text(low, high, low_open, high_open)
     if low is not None or high is not None:
-        descriptor.additional_constraints = f'allowed range {_range_text(low, high)}'
+        each = ' for each element' if isinstance(default, (list, tuple)) else ''
+        descriptor.additional_constraints = f'allowed range {allowed}{each}'
         lo = -math.inf if low is None else low
         hi = math.inf if high is None else high
         if isinstance(default, bool):
@@ -63,7 +74,7 @@ def declare(node: Node, name: str, default: Any, description: str, *,
         value = node.declare_parameter(name, default, descriptor).value
     except InvalidParameterValueException:
         raise ValueError(f'parameter {name} = {_override(node, name)!r} is outside the '
-                         f'allowed range {_range_text(low, high)}') from None
+                         f'allowed range {allowed}') from None
     except InvalidParameterTypeException:
         expected = default.name.lower() if isinstance(default, Parameter.Type) else \
             {bool: 'a bool', int: 'an integer', float: 'a double (write 1.0, not 1)',
@@ -81,11 +92,7 @@ def declare(node: Node, name: str, default: Any, description: str, *,
 def check_range(name: str, value: float, low: float, high: float, *,
                 low_open: bool = False) -> None:
     """Raise ValueError naming the parameter unless low <= value <= high (low < value)."""
-    ok = math.isfinite(value) and (value > low if low_open else value >= low) and value <= high
-    if not ok:
-        lo = '(' if low_open else '['
-        raise ValueError(f'parameter {name} = {value!r} is outside the allowed range '
-                         f'{lo}{low:g}, {high:g}]')
+    core_check_range(name, value, low, high, low_open=low_open, number_format='g')
 
 
 class Throttle:
@@ -102,6 +109,21 @@ class Throttle:
             self.last[key] = now
             return True
         return False
+
+
+def subscribe_goal(node: Node, topic: str, callback: Callable[[PoseStamped], None]) -> None:
+    """
+    Subscribe a goal topic for latched (transient local) and plain (RViz) publishers.
+
+    A transient-local subscription gets the goal a publisher sent before the node started;
+    a volatile one is needed too, because a transient-local subscription does not match a
+    volatile publisher such as RViz's '2D Goal Pose'.
+    """
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    quiet = SubscriptionEventCallbacks(incompatible_qos=lambda _event: None)
+    node.create_subscription(PoseStamped, topic, callback, latched, event_callbacks=quiet)
+    node.create_subscription(PoseStamped, topic, callback, 10)
 
 
 def quiet_after_shutdown(callback: Callable) -> Callable:
