@@ -20,6 +20,7 @@ from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
 from legible_nav.core import planar
+from legible_nav.nodes.tracks import PlanarVelocity
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from std_msgs.msg import ColorRGBA, Header
@@ -130,6 +131,12 @@ def odometry_to_state(msg: Odometry, frame_id: str | None = None) -> np.ndarray:
     return _check_state(np.array([x, y, yaw, v]), 'odometry')
 
 
+def _velocity(twist: TwistStamped, world_frame: str) -> PlanarVelocity:
+    lin = twist.twist.linear
+    world = normalize_frame(twist.header.frame_id) == normalize_frame(world_frame)
+    return PlanarVelocity(float(lin.x), float(lin.y), world)
+
+
 def forward_speed(twist: TwistStamped, yaw: float, world_frame: str) -> float:
     """
     Forward speed of an agent from its TwistStamped.
@@ -137,13 +144,21 @@ def forward_speed(twist: TwistStamped, yaw: float, world_frame: str) -> float:
     In the world frame the twist is a world velocity and the forward speed is its projection
     on the heading; in any other (body) frame it is linear.x.
     """
-    lin = twist.twist.linear
-    vx, vy = float(lin.x), float(lin.y)
-    if not (math.isfinite(vx) and math.isfinite(vy)):
-        raise InvalidMessage(f'twist is not finite: {[vx, vy]}')
-    if normalize_frame(twist.header.frame_id) == normalize_frame(world_frame):
-        return vx * math.cos(yaw) + vy * math.sin(yaw)
-    return vx
+    velocity = _velocity(twist, world_frame)
+    if not (math.isfinite(velocity.vx) and math.isfinite(velocity.vy)):
+        raise InvalidMessage(f'twist is not finite: {[velocity.vx, velocity.vy]}')
+    return velocity.forward_speed(yaw)
+
+
+def twist_velocity(twist: TwistStamped, world_frame: str) -> PlanarVelocity:
+    """Linear velocity of an agent's TwistStamped; InvalidMessage if not finite or absurd."""
+    lin, ang = twist.twist.linear, twist.twist.angular
+    values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
+    if not all(math.isfinite(v) for v in values):
+        raise InvalidMessage(f'twist is not finite: {values}')
+    if math.hypot(lin.x, lin.y) > MAX_ABS_SPEED:
+        raise InvalidMessage(f'speed {math.hypot(lin.x, lin.y):g} m/s is absurd')
+    return _velocity(twist, world_frame)
 
 
 def pose_twist_to_state(pose: PoseStamped, twist: TwistStamped | None,

@@ -33,8 +33,10 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from legible_nav.core.params import Limits
 from legible_nav.nodes import conversions as conv
-from legible_nav.nodes.node_tools import check_range, declare, quiet_after_shutdown, Throttle
+from legible_nav.nodes.node_tools import declare, quiet_after_shutdown, Throttle
+from legible_nav.nodes.ros_params import declare_fields
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -116,7 +118,6 @@ class SimulatorNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         from legible_nav.sim.humans import HUMAN_MODELS
-        from legible_nav.core.params import Limits
         from legible_nav.sim.world import DEFAULT_NOISE, TELEOP, World
 
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep (wait for the planner each '
@@ -126,7 +127,6 @@ class SimulatorNode(Node):
         n_h = len(scenario.humans)
         self.dt = declare(self, 'dt', 0.1, 'simulation step (s)', low=1e-3, high=1.0,
                           read_only=True)
-        check_range('dt', self.dt, 0.0, 1.0, low_open=True)
         human_mode = declare(self, 'human_mode', 'ibr', 'how every human moves: teleop or '
                              f"a model ({', '.join(HUMAN_MODELS)}); a comma-separated list "
                              'gives one per human', read_only=True)
@@ -144,10 +144,7 @@ class SimulatorNode(Node):
                             high=2**31 - 1, read_only=True)
         noise = declare(self, 'noise', DEFAULT_NOISE, 'human control noise: u (1 + noise xi)',
                         low=0.0, high=10.0, read_only=True)
-        limits = Limits(**{k: declare(self, f'limits.{k}', float(getattr(Limits(), k)),
-                                      f'common limit {k}', low=-10.0, high=20.0,
-                                      read_only=True)
-                           for k in ('omega_max', 'accel_max', 'v_min', 'v_max')})
+        limits = declare_fields(self, Limits(), 'limits.', read_only=True)
         ids = declare(self, 'humans', Parameter.Type.STRING_ARRAY, 'topic prefixes of the '
                       "humans; default 'human' for one, else human_0, human_1, ...",
                       read_only=True)

@@ -1,0 +1,230 @@
+"""
+The planner node's ROS parameters, derived from the one schema of legible_nav.core.params.
+
+Every core tunable is a ROS parameter of its own: ``PlannerParams`` fields by name (``dt``),
+nested ones dotted (``ego.markup``, ``limits.v_max``); the node's own parameters are the
+fields of ``PlannerNodeParams`` below. Each one's description and allowed range come from its
+field's ``Spec``, so ``ros2 param describe``, the start-up checks and the checks of
+``ros2 param set`` cannot disagree. ROS ranges are closed: an open end, e.g. dt > 0, is
+advertised as the closed range with "(0, 1]" in ``additional_constraints`` and refused by
+the dataclass. A field that may be None (``budget``) takes a negative number for None on
+ROS, so its range starts at ``ROS_NONE``.
+
+A node parameter marked ``READ_ONLY`` cannot change (rclpy refuses), one marked ``RESTART``
+is refused by the node with the reason; every other parameter may change while the node
+runs. A change is validated by building the dataclasses again (ranges and cross-field rules
+such as v_max > v_min), all or nothing.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from legible_nav.core.params import (check_fields, field_spec, method_preset, METHODS,
+                                     none_for_negative, PlannerParams, spec)
+from legible_nav.nodes.node_tools import declare
+from legible_nav.sim.policies import ROBOT_METHODS
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+#: On ROS, a field that may be None takes a negative number for None; its range starts here.
+ROS_NONE = -1.0
+#: Metadata key: how a node parameter may change (``READ_ONLY`` or ``RESTART``; default any).
+CHANGE = 'legible_nav.change'
+READ_ONLY = 'read only'          # rclpy refuses a change
+RESTART = 'restart'              # the node refuses a change: it takes effect on a restart
+
+
+def _node_field(default: Any, low: float | None = None, high: float | None = None, *,
+                doc: str, change: str | None = None) -> Any:
+    """Return a PlannerNodeParams field: its default, Spec and how it may change."""
+    return field(default=default, metadata={**spec(low, high, doc=doc), CHANGE: change})
+
+
+@dataclass(frozen=True)
+class PlannerNodeParams:
+    """The planner node's own parameters (besides ``method`` and the core's tunables)."""
+
+    goal_tolerance: float = _node_field(
+        0.2, 0.0, 100.0, doc='stop when the robot is this close to its goal (m); 0 = never '
+        'stop')
+    odom_timeout: float = _node_field(
+        0.5, 0.0, 3600.0, doc='odometry older than this (s) stops the robot')
+    human_timeout: float = _node_field(
+        1.0, 0.0, 3600.0, doc='a human track older than this (s) is predicted at constant '
+        'velocity as a peripheral agent')
+    human_drop_timeout: float = _node_field(
+        3.0, 0.0, 3600.0, doc='a human track older than this (s) is dropped')
+    humans: tuple[str, ...] = _node_field(
+        ('human',), doc='ids of the humans the robot interacts with: topics <id>/pose, '
+        '<id>/twist, <id>/goal_pose', change=RESTART)
+    peripheral: tuple[str, ...] = _node_field(
+        (), doc='ids of agents predicted at constant velocity, never modelled as responding',
+        change=RESTART)
+    rate_hz: float = _node_field(10.0, 0.1, 100.0, doc='planning rate (Hz)', change=RESTART)
+    cmd_vel_stamped: bool = _node_field(
+        False, doc='publish cmd_vel as TwistStamped (as Nav2 enable_stamped_cmd_vel) instead '
+        'of Twist', change=READ_ONLY)
+    frame_id: str = _node_field(
+        'odom', doc='world frame of poses and goals; messages in other frames are rejected',
+        change=READ_ONLY)
+    robot_frame: str = _node_field(
+        'base_link', doc='frame_id of a stamped cmd_vel', change=READ_ONLY)
+    lockstep: bool = _node_field(
+        False, doc='plan once per new state set (odometry and every track with the same '
+        'stamp) and answer with its stamp, for the lockstep simulator', change=READ_ONLY)
+    walls_file: str = _node_field(
+        '', doc="a scenario YAML whose 'walls' the planner avoids ('' = none)",
+        change=READ_ONLY)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if self.human_drop_timeout < self.human_timeout:
+            raise ValueError(f'parameter human_drop_timeout = {self.human_drop_timeout} must '
+                             f'be >= human_timeout = {self.human_timeout}')
+        ids = self.humans + self.peripheral
+        for name in ids:
+            if not name or name.startswith('/') or ' ' in name:
+                raise ValueError(f'parameter humans / peripheral: bad id {name!r} (a relative '
+                                 f'topic prefix such as "human")')
+        if len(set(ids)) != len(ids):
+            raise ValueError('parameters humans and peripheral: ids must be unique')
+        if self.lockstep and not self.cmd_vel_stamped:
+            raise ValueError('parameter lockstep = true needs cmd_vel_stamped = true: the '
+                             'simulator matches each command to its state by the stamp')
+
+
+def _ros_default(f: dataclasses.Field, value: Any) -> Any:
+    """Return a field's value as a ROS parameter default (typed as the field is)."""
+    if value is None and field_spec(f).optional:
+        return ROS_NONE
+    if isinstance(value, tuple):
+        if not value:         # an empty array has no type of its own
+            return Parameter.Type.STRING_ARRAY if 'str' in str(f.type) else \
+                Parameter.Type.DOUBLE_ARRAY
+        return [v if isinstance(v, str) else float(v) for v in value]
+    if isinstance(value, int) and not isinstance(value, bool) and \
+            str(f.type).startswith('float'):
+        return float(value)       # a float field with an int default: keep it double
+    return value
+
+
+def _field_value(f: dataclasses.Field, value: Any) -> Any:
+    """Return a ROS parameter value as the field wants it (arrays as tuples)."""
+    if value is None and str(f.type).startswith('tuple'):
+        return ()             # an array declared without a value and not given
+    if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+        return tuple(v if isinstance(v, str) else float(v) for v in value)
+    return value
+
+
+def _naming_parameters(err: ValueError, keys: Any, prefix: str) -> ValueError:
+    """Return the dataclass's error with its field names (those in keys) as ROS names."""
+    text = str(err)
+    for key in keys:
+        text = text.replace(f'parameter {key} ', f'parameter {prefix}{key} ')
+    return ValueError(text)
+
+
+def build(cls: type, values: dict[str, Any], prefix: str = '') -> Any:
+    """Build a params dataclass from ROS values; errors name the ROS parameter."""
+    try:
+        return cls(**none_for_negative(cls, values))
+    except ValueError as err:
+        raise _naming_parameters(err, values, prefix) from None
+
+
+def declare_fields(node: Node, params: Any, prefix: str = '', *,
+                   read_only: bool = False) -> Any:
+    """
+    Declare every field of a params dataclass (its values as defaults) and build it anew.
+
+    Nested dataclasses become dotted names (``ego.markup``), each section built (and so
+    checked) right after its parameters are declared. A field's description and range are
+    its Spec's; read only with ``read_only`` or when the field says so.
+    """
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(params):
+        value = getattr(params, f.name)
+        if dataclasses.is_dataclass(value):
+            values[f.name] = declare_fields(node, value, f'{prefix}{f.name}.',
+                                            read_only=read_only)
+            continue
+        field_info = field_spec(f)
+        low = ROS_NONE if field_info.optional else field_info.low
+        value = declare(node, f'{prefix}{f.name}', _ros_default(f, value), field_info.doc,
+                        low=low, high=field_info.high, low_open=field_info.low_open,
+                        high_open=field_info.high_open,
+                        read_only=read_only or f.metadata.get(CHANGE) == READ_ONLY)
+        values[f.name] = _field_value(f, value)
+    return build(type(params), values, prefix)
+
+
+def declare_planner_parameters(node: Node) -> tuple[str, PlannerParams, PlannerNodeParams]:
+    """Declare ``method``, every core tunable and the node's own parameters; return them."""
+    method = declare(node, 'method', 'ours', 'robot method preset', choices=ROBOT_METHODS,
+                     read_only=True)
+    preset = method_preset(method if method in METHODS else 'ours')
+    core = declare_fields(node, preset)
+    return method, core, declare_fields(node, PlannerNodeParams())
+
+
+def updated(current: Any, changes: dict[str, Any]) -> Any:
+    """
+    Return current with the ROS parameters in changes (``dt``, ``ego.markup``...) applied.
+
+    Raises ValueError naming the parameter when a name is not a field (a section's field,
+    dotted) or the dataclasses refuse a value (their own range and cross-field checks).
+    """
+    top: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = collections.defaultdict(dict)
+    for name, value in changes.items():
+        section, _, name_in_section = name.rpartition('.')
+        holder = getattr(current, section, None) if section else current
+        fields = {f.name: f for f in dataclasses.fields(holder)} \
+            if holder is not None and dataclasses.is_dataclass(holder) else {}
+        if name_in_section not in fields or \
+                (not section and dataclasses.is_dataclass(getattr(current, name_in_section))):
+            raise ValueError(f'parameter {name} is not a planner tunable')
+        value = _field_value(fields[name_in_section], value)
+        (nested[section] if section else top)[name_in_section] = value
+    try:
+        for section, values in nested.items():
+            holder = getattr(current, section)
+            try:
+                top[section] = dataclasses.replace(holder, **none_for_negative(type(holder),
+                                                                               values))
+            except ValueError as err:
+                raise _naming_parameters(err, values, f'{section}.') from None
+        return dataclasses.replace(current, **none_for_negative(type(current), top))
+    except TypeError as err:      # a wrong kind of value the descriptors let through
+        raise ValueError(f'parameters {sorted(changes)}: {err}') from None
+
+
+def split_changes(node_params: PlannerNodeParams,
+                  params: list[Parameter]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """
+    Split a run-time change into (core tunables, node parameters) by name.
+
+    Raises ValueError for a node parameter that needs a restart. rclpy's own ``use_sim_time``
+    is left out (rclpy applies it).
+    """
+    node_fields = {f.name: f for f in dataclasses.fields(node_params)}
+    core: dict[str, Any] = {}
+    node: dict[str, Any] = {}
+    for param in params:
+        if param.name == 'use_sim_time':
+            continue
+        f = node_fields.get(param.name)
+        if f is None:
+            core[param.name] = param.value
+        elif f.metadata.get(CHANGE) is not None:
+            raise ValueError(f'parameter {param.name} cannot change while the node runs; '
+                             f'restart the node with the new value')
+        else:
+            node[param.name] = param.value
+    return core, node

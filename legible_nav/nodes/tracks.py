@@ -1,0 +1,186 @@
+"""
+The planner node's latest inputs and the Observation built from them, without ROS.
+
+The node's subscriptions check every message and convert it to numbers (``conversions``);
+``LatestInputs`` keeps the latest of them -- odometry, the robot's goal and one ``Track`` per
+agent id -- and turns them into the core's Observation, ageing the tracks on the way:
+
+- a human whose pose is at most ``human_timeout`` old is modelled (it takes part in IBR),
+  heading for its goal, or for the goal inferred straight ahead when none arrived;
+- older, up to ``human_drop_timeout``, it is predicted at constant velocity from where it was
+  last seen to where it would be now, as a peripheral agent; older still, it is left out;
+- an id listed as peripheral is always predicted at constant velocity.
+
+In lockstep every state set carries one stamp and is planned for at once, so nothing ages.
+Headings are unwrapped against the last one handed to the planner: a pose quaternion gives
+them in (-pi, pi], the planner needs them continuous.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Sequence
+
+from legible_nav.core.datatypes import Observation, Wall
+from legible_nav.core.planar import unwrap_yaw
+from legible_nav.core.prediction import (constant_velocity_state, constant_velocity_states,
+                                         inferred_goal)
+import numpy as np
+
+
+NS_PER_S = 1e9
+
+
+@dataclass(frozen=True)
+class PlanarVelocity:
+    """The linear velocity of a twist (m/s): a world velocity, or one in the body frame."""
+
+    vx: float
+    vy: float
+    world_frame: bool
+
+    def forward_speed(self, yaw: float) -> float:
+        """Return the speed along heading yaw: a world velocity's projection, else vx."""
+        if self.world_frame:
+            return self.vx * math.cos(yaw) + self.vy * math.sin(yaw)
+        return self.vx
+
+
+@dataclass
+class Track:
+    """The latest valid inputs of one tracked agent (a human or a peripheral agent)."""
+
+    xy_yaw: tuple[float, float, float] | None = None
+    pose_stamp: int | None = None          # header stamp, ns
+    pose_received: int | None = None       # node clock, ns
+    velocity: PlanarVelocity | None = None
+    twist_stamp: int | None = None
+    goal: np.ndarray | None = None
+    yaw_used: float | None = None          # last unwrapped yaw handed to the planner
+
+    def state(self) -> np.ndarray:
+        """[x, y, yaw, v] with the yaw unwrapped against the last one used (v = 0 unknown)."""
+        x, y, yaw = self.xy_yaw
+        yaw = unwrap_yaw(yaw, self.yaw_used)
+        v = 0.0 if self.velocity is None else self.velocity.forward_speed(yaw)
+        return np.array([x, y, yaw, v])
+
+
+@dataclass(frozen=True)
+class TrackAgeing:
+    """How old a human's track may be before it is predicted, and before it is dropped (s)."""
+
+    human_timeout: float
+    human_drop_timeout: float
+    lockstep: bool = False           # every input of a state set is of the same instant
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One Observation and the agent ids in it."""
+
+    observation: Observation
+    modelled: list[str]              # ids of observation.human_states, in order
+    peripheral: dict[str, np.ndarray] = field(default_factory=dict)   # id -> state now
+
+    def peripheral_predictions(self, horizon: int, dt: float) -> dict[str, np.ndarray]:
+        """Return every peripheral agent's (horizon + 1, 4) constant-velocity states."""
+        states = constant_velocity_states(np.array(list(self.peripheral.values())), horizon, dt)
+        return dict(zip(self.peripheral, states))
+
+
+class LatestInputs:
+    """The latest valid odometry, goal and agent tracks of the planner node."""
+
+    def __init__(self, human_ids: Sequence[str], peripheral_ids: Sequence[str] = ()) -> None:
+        self.human_ids = list(human_ids)
+        self.peripheral_ids = list(peripheral_ids)
+        self.robot_state: np.ndarray | None = None   # [x, y, yaw, v] of the last odometry
+        self.odom_stamp: int | None = None           # header stamp, ns
+        self.odom_received: int | None = None        # node clock, ns
+        self.robot_yaw_used: float | None = None
+        self.goal: np.ndarray | None = None          # [x, y, heading]
+        self.tracks = {name: Track() for name in self.agent_ids}
+
+    @property
+    def agent_ids(self) -> list[str]:
+        """Every tracked id: the humans, then the peripheral agents."""
+        return self.human_ids + self.peripheral_ids
+
+    def set_odometry(self, state: np.ndarray, stamp_ns: int, received_ns: int) -> None:
+        """Keep the robot's [x, y, yaw, v], its header stamp and when it arrived."""
+        self.robot_state = state
+        self.odom_stamp = stamp_ns
+        self.odom_received = received_ns
+
+    def set_pose(self, name: str, xy_yaw: tuple[float, float, float], stamp_ns: int,
+                 received_ns: int) -> None:
+        """Keep an agent's pose, its header stamp and when it arrived."""
+        track = self.tracks[name]
+        track.xy_yaw = xy_yaw
+        track.pose_stamp = stamp_ns
+        track.pose_received = received_ns
+
+    def set_velocity(self, name: str, velocity: PlanarVelocity, stamp_ns: int) -> None:
+        """Keep an agent's velocity and its header stamp."""
+        track = self.tracks[name]
+        track.velocity = velocity
+        track.twist_stamp = stamp_ns
+
+    def odometry_age(self, now_ns: int) -> float:
+        """Return how long ago (s) the last odometry arrived."""
+        return (now_ns - self.odom_received) / NS_PER_S
+
+    def goal_distance(self) -> float:
+        """Return the robot's distance (m) to its goal."""
+        return float(np.hypot(*(self.robot_state[:2] - self.goal[:2])))
+
+    def complete_state_stamp(self) -> int | None:
+        """Return the odometry stamp when every track's pose and twist carry it, else None."""
+        stamp = self.odom_stamp
+        if stamp is None:
+            return None
+        for track in self.tracks.values():
+            if track.pose_stamp != stamp or track.twist_stamp != stamp:
+                return None
+        return stamp
+
+    def human_goals(self, names: Sequence[str]) -> dict[str, np.ndarray]:
+        """Return the goals that arrived for the named agents (those without one left out)."""
+        return {n: self.tracks[n].goal for n in names if self.tracks[n].goal is not None}
+
+    def observation(self, now_ns: int, ageing: TrackAgeing,
+                    walls: Sequence[Wall] = ()) -> Scene:
+        """
+        Build the core's Observation from the latest inputs (odometry and goal needed).
+
+        Marks the headings it hands over as used (the next ones are unwrapped against them).
+        """
+        robot = self.robot_state.copy()
+        robot[2] = unwrap_yaw(robot[2], self.robot_yaw_used)
+        self.robot_yaw_used = float(robot[2])
+        humans, goals, names = [], [], []
+        peripheral: dict[str, np.ndarray] = {}
+        for name in self.agent_ids:
+            track = self.tracks[name]
+            if track.xy_yaw is None:
+                continue
+            state = track.state()
+            age = 0.0 if ageing.lockstep else (now_ns - track.pose_received) / NS_PER_S
+            if name in self.human_ids and age <= ageing.human_timeout:
+                track.yaw_used = float(state[2])
+                humans.append(state)
+                goals.append(track.goal if track.goal is not None else inferred_goal(state))
+                names.append(name)
+            elif name in self.peripheral_ids or age <= ageing.human_drop_timeout:
+                # Stale (or peripheral): where it would be now at constant velocity.
+                track.yaw_used = float(state[2])
+                peripheral[name] = constant_velocity_state(state, age)
+        obs = Observation(
+            robot_state=robot, robot_goal=self.goal.copy(),
+            human_states=np.array(humans).reshape(-1, 4),
+            human_goals=np.array(goals).reshape(len(humans), 3) if humans else None,
+            peripheral_states=np.array(list(peripheral.values())).reshape(-1, 4),
+            walls=walls)
+        return Scene(obs, names, peripheral)

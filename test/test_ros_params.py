@@ -1,0 +1,72 @@
+"""The planner node's parameter machinery (nodes/ros_params.py) without a node or DDS."""
+
+from legible_nav.core.params import method_preset
+import pytest
+
+
+ros_params = pytest.importorskip('legible_nav.nodes.ros_params', reason='rclpy needed')
+Parameter = pytest.importorskip('rclpy.parameter').Parameter
+OURS = method_preset('ours')
+
+
+def test_a_change_applies_top_level_and_dotted_names_as_the_fields_want_them():
+    new = ros_params.updated(OURS, {'horizon': 10, 'ego.markup': 1.1, 'ego.budget': -1.0,
+                                    'other.control_weights': [2.0, 0.5],
+                                    'limits.v_max': 1.2})
+    assert (new.horizon, new.ego.markup, new.ego.budget, new.other.control_weights,
+            new.limits.v_max) == (10, 1.1, None, (2.0, 0.5), 1.2)
+    assert new.other.markup == OURS.other.markup and OURS.horizon == 25
+
+
+@pytest.mark.parametrize('name', ['nope', 'ego', 'ego.typo', 'dt.x', 'ego.markup.x'])
+def test_a_name_that_is_not_a_tunable_is_refused_by_name(name):
+    with pytest.raises(ValueError, match=rf'^parameter {name} is not a planner tunable$'):
+        ros_params.updated(OURS, {name: 1.0})
+
+
+@pytest.mark.parametrize('changes, message', [
+    ({'dt': 0.0}, 'parameter dt = 0.0 is outside the allowed range (0.0, 1.0]'),
+    ({'limits.v_max': -1.0},
+     'parameter limits.v_max = -1.0 is outside the allowed range (0.0, 10.0]'),
+    ({'safety.brake_radius': 2.0},
+     'parameter safety.brake_radius = 2.0 is outside the allowed range [0.0, 0.95]'),
+    ({'ego.slack_discount': 0.0},
+     'parameter ego.slack_discount = 0.0 is outside the allowed range (0.0, 1.0]'),
+])
+def test_the_dataclasses_refuse_a_change_naming_the_ros_parameter(changes, message):
+    with pytest.raises(ValueError) as err:
+        ros_params.updated(OURS, changes)
+    assert str(err.value) == message
+
+
+def test_a_value_of_the_wrong_kind_is_refused_with_the_names():
+    with pytest.raises(ValueError, match=r"^parameters \['ego.markup'\]: "):
+        ros_params.updated(OURS, {'ego.markup': 'high'})
+
+
+def test_node_parameters_split_from_core_tunables_and_restart_ones_are_refused():
+    settings = ros_params.PlannerNodeParams()
+    core, node = ros_params.split_changes(settings, [
+        Parameter('use_sim_time', value=True), Parameter('horizon', value=10),
+        Parameter('goal_tolerance', value=1.0)])
+    assert core == {'horizon': 10} and node == {'goal_tolerance': 1.0}
+    for name, value in (('rate_hz', 20.0), ('humans', ['a']), ('peripheral', ['b'])):
+        with pytest.raises(ValueError, match=rf'parameter {name} cannot change while the '
+                                             r'node runs; restart'):
+            ros_params.split_changes(settings, [Parameter(name, value=value)])
+    assert ros_params.updated(settings, node).goal_tolerance == 1.0
+
+
+@pytest.mark.parametrize('values, message', [
+    ({'human_timeout': 2.0, 'human_drop_timeout': 1.0},
+     'parameter human_drop_timeout = 1.0 must be >= human_timeout = 2.0'),
+    ({'humans': ('/human',)}, "parameter humans / peripheral: bad id '/human'"),
+    ({'humans': ('a', 'b'), 'peripheral': ('a',)},
+     'parameters humans and peripheral: ids must be unique'),
+    ({'lockstep': True}, 'parameter lockstep = true needs cmd_vel_stamped = true'),
+    ({'rate_hz': 0.0}, r'parameter rate_hz = 0.0 is outside the allowed range [0.1, 100.0]'),
+])
+def test_node_parameters_are_checked_together(values, message):
+    with pytest.raises(ValueError) as err:
+        ros_params.PlannerNodeParams(**values)
+    assert str(err.value).startswith(message)

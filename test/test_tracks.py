@@ -1,0 +1,178 @@
+"""The planner node's latest inputs, track ageing and Observation (nodes/tracks.py), no ROS."""
+
+import math
+from pathlib import Path
+import subprocess
+import sys
+
+from legible_nav.core.datatypes import Wall
+from legible_nav.core.prediction import INFERRED_GOAL_DISTANCE
+from legible_nav.nodes.tracks import LatestInputs, PlanarVelocity, TrackAgeing
+import numpy as np
+import pytest
+
+
+S = 1_000_000_000            # ns per s
+AGEING = TrackAgeing(human_timeout=1.0, human_drop_timeout=3.0)
+ROBOT = np.array([0.0, 0.0, 0.0, 0.5])
+GOAL = np.array([10.0, 0.0, 0.0])
+
+
+def inputs_with(human_ids=('human',), peripheral_ids=()) -> LatestInputs:
+    """Make inputs with odometry and a goal; no track heard from yet."""
+    inputs = LatestInputs(human_ids, peripheral_ids)
+    inputs.set_odometry(ROBOT.copy(), 0, 0)
+    inputs.goal = GOAL.copy()
+    return inputs
+
+
+def hear(inputs, name, xy_yaw, received_s, speed=None, world_frame=False, stamp=0):
+    """One pose (and twist, when speed is given) of an agent, received at received_s."""
+    inputs.set_pose(name, xy_yaw, stamp, int(received_s * S))
+    if speed is not None:
+        yaw = xy_yaw[2]
+        velocity = PlanarVelocity(speed * math.cos(yaw), speed * math.sin(yaw), True) \
+            if world_frame else PlanarVelocity(speed, 0.0, False)
+        inputs.set_velocity(name, velocity, stamp)
+
+
+def test_the_module_loads_neither_rclpy_nor_any_message_package():
+    code = ('import sys, legible_nav.nodes.tracks; '
+            'print([m for m in sys.modules if m.startswith("rclpy") or "_msgs" in m or '
+            '"_interfaces" in m])')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == '[]', out.stdout
+
+
+def test_a_fresh_human_is_modelled_with_its_goal_or_one_straight_ahead():
+    inputs = inputs_with(('human', 'other'))
+    hear(inputs, 'human', (5.0, 0.5, math.pi), 9.9, speed=0.8)
+    hear(inputs, 'other', (3.0, -2.0, math.pi / 2), 10.0)
+    inputs.tracks['human'].goal = np.array([-5.0, 0.0, math.pi])
+    scene = inputs.observation(10 * S, AGEING)
+    obs = scene.observation
+    assert scene.modelled == ['human', 'other'] and scene.peripheral == {}
+    assert obs.human_states.tolist() == [[5.0, 0.5, math.pi, 0.8], [3.0, -2.0, math.pi / 2, 0.0]]
+    assert obs.human_goals[0].tolist() == [-5.0, 0.0, math.pi]
+    assert obs.human_goals[1] == pytest.approx([3.0, -2.0 + INFERRED_GOAL_DISTANCE,
+                                                math.pi / 2])
+    assert obs.robot_state.tolist() == ROBOT.tolist() and obs.robot_goal.tolist() == GOAL.tolist()
+    assert obs.peripheral_states.shape == (0, 4)
+
+
+def test_a_stale_human_moves_on_at_constant_velocity_then_is_dropped():
+    inputs = inputs_with()
+    x, y, yaw, v = 6.0, 0.2, 2.5, 0.8
+    hear(inputs, 'human', (x, y, yaw), 10.0, speed=v)
+    at_timeout = inputs.observation(11 * S, AGEING)
+    assert at_timeout.modelled == ['human']                   # exactly human_timeout: fresh
+    stale = inputs.observation(int(12.5 * S), AGEING)
+    assert stale.modelled == [] and list(stale.peripheral) == ['human']
+    # Bit for bit the node's arithmetic: x + v cos(yaw) age, age in s from the clock in ns.
+    age = (int(12.5 * S) - 10 * S) / 1e9
+    assert stale.peripheral['human'].tolist() == [x + v * math.cos(yaw) * age,
+                                                  y + v * math.sin(yaw) * age, yaw, v]
+    assert stale.observation.peripheral_states.tolist() == [stale.peripheral['human'].tolist()]
+    assert stale.observation.human_goals is None
+    assert list(inputs.observation(13 * S, AGEING).peripheral) == ['human']   # at drop timeout
+    dropped = inputs.observation(13 * S + 1, AGEING)
+    assert dropped.modelled == [] and dropped.peripheral == {}
+
+
+def test_peripheral_agents_are_always_at_constant_velocity_however_old():
+    inputs = inputs_with(('human',), ('cart',))
+    hear(inputs, 'cart', (1.0, 1.0, 0.0), 0.0, speed=0.5)
+    for now_s in (0.0, 2.0, 100.0):
+        scene = inputs.observation(int(now_s * S), AGEING)
+        assert scene.modelled == [] and scene.peripheral['cart'][0] == 1.0 + 0.5 * now_s
+
+
+def test_in_lockstep_nothing_ages():
+    inputs = inputs_with()
+    hear(inputs, 'human', (6.0, 0.2, math.pi), 0.0, speed=0.8)
+    scene = inputs.observation(3600 * S, TrackAgeing(1.0, 3.0, lockstep=True))
+    assert scene.modelled == ['human']
+    assert scene.observation.human_states[0].tolist() == [6.0, 0.2, math.pi, 0.8]
+
+
+def test_an_agent_without_a_pose_yet_is_left_out_and_one_without_twist_stands_still():
+    inputs = inputs_with(('human', 'silent'))
+    hear(inputs, 'human', (6.0, 0.2, math.pi), 0.0)
+    scene = inputs.observation(0, AGEING)
+    assert scene.modelled == ['human'] and scene.observation.human_states[0, 3] == 0.0
+
+
+def test_headings_are_unwrapped_against_the_last_one_handed_to_the_planner():
+    inputs = inputs_with()
+    headings = [math.pi - 0.1, -math.pi + 0.1, -math.pi + 0.3, math.pi - 0.2]
+    used = []
+    for k, yaw in enumerate(headings):
+        hear(inputs, 'human', (0.0, 0.0, yaw), k)
+        inputs.set_odometry(np.array([0.0, 0.0, yaw, 0.0]), 0, 0)
+        obs = inputs.observation(k * S, AGEING).observation
+        assert obs.robot_state[2] == obs.human_states[0, 2]
+        used.append(obs.human_states[0, 2])
+    # Continuous across +-pi, and the raw heading plus a whole number of turns.
+    assert used == pytest.approx([math.pi - 0.1, math.pi + 0.1, math.pi + 0.3, math.pi - 0.2])
+    assert all(math.remainder(u - yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+               for u, yaw in zip(used, headings))
+
+
+def test_a_world_frame_twist_is_projected_on_the_unwrapped_heading():
+    body = PlanarVelocity(0.7, 0.3, False)
+    assert body.forward_speed(1.0) == 0.7
+    world = PlanarVelocity(0.6 * math.cos(2.0), 0.6 * math.sin(2.0), True)
+    assert world.forward_speed(2.0) == pytest.approx(0.6, abs=1e-15)
+    inputs = inputs_with()
+    inputs.tracks['human'].yaw_used = 3.0
+    hear(inputs, 'human', (0.0, 0.0, -3.0), 0.0)     # -3 unwraps to 2 pi - 3 near 3
+    inputs.set_velocity('human', world, 0)
+    state = inputs.observation(0, AGEING).observation.human_states[0]
+    assert state[2] == 2 * math.pi - 3.0
+    assert state[3] == world.vx * math.cos(state[2]) + world.vy * math.sin(state[2])
+
+
+def test_a_state_set_is_complete_when_odometry_and_every_track_share_its_stamp():
+    inputs = LatestInputs(['a'], ['b'])
+    assert inputs.complete_state_stamp() is None
+    inputs.set_odometry(ROBOT.copy(), 0, 5)
+    assert inputs.complete_state_stamp() is None
+    hear(inputs, 'a', (1.0, 0.0, 0.0), 0, speed=0.1, stamp=0)
+    assert inputs.complete_state_stamp() is None
+    hear(inputs, 'b', (2.0, 0.0, 0.0), 0, speed=0.1, stamp=0)
+    assert inputs.complete_state_stamp() == 0                # stamp 0: the first state
+    inputs.set_odometry(ROBOT.copy(), 100, 6)
+    assert inputs.complete_state_stamp() is None
+    hear(inputs, 'a', (1.0, 0.0, 0.0), 0, speed=0.1, stamp=100)
+    hear(inputs, 'b', (2.0, 0.0, 0.0), 0, speed=0.1, stamp=100)
+    assert inputs.complete_state_stamp() == 100
+
+
+def test_peripheral_predictions_are_the_constant_velocity_paths_bit_for_bit():
+    inputs = inputs_with(('human',), ('cart',))
+    hear(inputs, 'human', (6.0, 0.2, 2.9), 0.0, speed=0.8)
+    hear(inputs, 'cart', (1.0, -1.0, -0.7), 0.5, speed=1.1)
+    scene = inputs.observation(int(2.0 * S), AGEING)
+    horizon, dt = 25, 0.1
+    paths = scene.peripheral_predictions(horizon, dt)
+    assert list(paths) == ['human', 'cart']
+    for name, state in scene.peripheral.items():
+        # The arithmetic the node had before it used core.prediction.
+        t = np.arange(horizon + 1) * dt
+        expected = np.tile(state, (horizon + 1, 1))
+        expected[:, 0] += state[3] * math.cos(state[2]) * t
+        expected[:, 1] += state[3] * math.sin(state[2]) * t
+        assert np.array_equal(paths[name], expected), name
+    assert inputs_with().observation(0, AGEING).peripheral_predictions(horizon, dt) == {}
+
+
+def test_walls_distance_and_goals_of_the_named_agents():
+    inputs = inputs_with(('a', 'b'))
+    hear(inputs, 'a', (1.0, 0.0, 0.0), 0.0)
+    inputs.tracks['a'].goal = np.array([9.0, 9.0, 0.0])
+    wall = Wall((0.0, -2.0), (10.0, -2.0), (0.0, 0.0))
+    assert inputs.observation(0, AGEING, (wall,)).observation.walls == (wall,)
+    assert inputs.goal_distance() == 10.0
+    assert list(inputs.human_goals(['a', 'b'])) == ['a']
+    assert inputs.odometry_age(int(1.5 * S)) == 1.5
