@@ -2,15 +2,19 @@
 #   ros2 run legible_nav planner --ros-args --params-file config/planner.yaml
 # (or lib/legible_nav/planner, or python -m legible_nav.nodes.planner, with the same args).
 # Every parameter has a description and its allowed range in the node
-# (ros2 param describe /planner <name>); a value outside it stops the node at start-up
-# with a message naming the parameter. Doubles need a decimal point (1.0, not 1).
+# (ros2 param describe /planner <name>), both from legible_nav/core/params.py and
+# legible_nav/nodes/ros_params.py; a value outside it stops the node at start-up with a
+# message naming the parameter. Doubles need a decimal point (1.0, not 1). A value that is
+# not the default says so: "(default ...)" and why.
 planner:
   ros__parameters:
     # Robot method preset: ours (legible & proactive IBR), oc, vibr, sfm, hj.
     method: ours
-    rate_hz: 10.0               # planning rate (Hz), (0, 100]
+    rate_hz: 10.0               # planning rate (Hz)
     lockstep: false             # true: plan once per state set, for the lockstep simulator
-    cmd_vel_stamped: true       # cmd_vel as TwistStamped (Nav2 enable_stamped_cmd_vel)
+    # cmd_vel as TwistStamped, as Nav2 stacks take it (enable_stamped_cmd_vel) and as the
+    # lockstep simulator needs it (default false: a plain Twist, as teleop tools publish).
+    cmd_vel_stamped: true
     frame_id: odom              # world frame; poses/goals in other frames are rejected
     robot_frame: base_link      # frame_id of the stamped cmd_vel
     humans: [human]             # ids: topics <id>/pose, <id>/twist, <id>/goal_pose
@@ -19,49 +23,51 @@ planner:
     human_timeout: 1.0          # s: older track -> constant-velocity peripheral agent
     human_drop_timeout: 3.0     # s: older track -> dropped
     walls_file: ''              # scenario YAML whose walls the planner avoids ('' = none)
-    # A real-time deadline per planning step (ms); 0 = none. Lockstep runs use 0.0, since
-    # a deadline makes the result depend on the CPU.
+    # A real-time deadline per planning step (ms), so that a robot gets a command in time
+    # (default 0.0 = none). Lockstep runs use 0.0, since a deadline makes the result depend
+    # on the CPU.
     max_planning_ms: 80.0
     # Overrides of the method preset (legible_nav/core/params.py). Unset, each takes the value
-    # of the preset chosen by `method`; the values below are those of `ours`. Uncomment to
-    # override (for any method).
-    # dt: 0.1                       # planner time step (s), (0, 1]
-    # horizon: 25                   # planning horizon N (steps), [2, 400]
-    # ibr_rounds: 3                 # IBR rounds K, [1, 50]
+    # of the preset chosen by `method`; the values below are those of `ours` (the defaults).
+    # Uncomment to override (for any method).
+    # dt: 0.1                       # planner time step (s)
+    # horizon: 25                   # planning horizon N (steps)
+    # ibr_rounds: 3                 # IBR rounds K
     # ibr_tolerance: 0.0            # stop IBR early when no plan moves more (m); 0 = never
     # respond: true                 # modelled humans respond to the robot (false = OC)
-    # wall_slack_weight: 10000.0    # weight of the wall-constraint slack, (0, 1e9]
+    # wall_slack_weight: 10000.0    # weight of the wall-constraint slack
     # ego:                          # the robot's own problem
     #   control_weights: [1.0, 1.0]     # R = diag(w_omega, w_a)
-    #   markup: 1.05                    # mu: running control cost weighted mu^(t+1), [0.5, 2]
+    #   markup: 1.05                    # mu: running control cost weighted mu^(t+1)
     #   goal_weights: [10.0, 10.0]      # Q_N on the final position
-    #   trust_weight: 5.0               # beta, proximal cost, [0, 1e6]
-    #   slack_weight: 150.0             # gamma_0 on collision slack squared, [0, 1e7]
-    #   slack_discount: 0.98            # gamma, (0, 1]
-    #   budget: 0.2                     # inconvenience budget rho, [0, 100]; negative = off
-    #   collision_radius: 1.0           # r = sum of both agents' radii (m), [0, 10]
+    #   trust_weight: 5.0               # beta, proximal cost
+    #   slack_weight: 150.0             # gamma_0 on collision slack squared
+    #   slack_discount: 0.98            # gamma
+    #   budget: 0.2                     # inconvenience budget rho; negative = off
+    #   collision_radius: 1.0           # r = sum of both agents' radii (m)
     #   inconvenience_weights: [1.0, 1.0, 0.1]
-    #   ideal_iterations: 3             # SCP iterations of the ideal problem, [1, 50]
-    #   follower_iterations: 1          # SCP iterations per follower solve, [1, 50]
+    #   ideal_iterations: 3             # SCP iterations of the ideal problem
+    #   follower_iterations: 1          # SCP iterations per follower solve
     # other:                        # the cost the robot assumes for each human (same keys)
     #   markup: 1.05
     #   budget: 0.2
     # limits:                       # common to every agent
-    #   omega_max: 1.0                  # rad/s, (0, 10]
-    #   accel_max: 1.5                  # m/s^2, (0, 20]
-    #   v_min: 0.0                      # m/s, [-5, 5]
-    #   v_max: 1.5                      # m/s, (v_min, 10]
+    #   omega_max: 1.0                  # rad/s
+    #   accel_max: 1.5                  # m/s^2
+    #   v_min: 0.0                      # m/s
+    #   v_max: 1.5                      # m/s, > v_min
     # solver:                       # OSQP
-    #   eps_abs: 5.0e-06                # (0, 1]
-    #   eps_rel: 5.0e-06                # [0, 1]
-    #   max_iter: 4000                  # [10, 1e6]
-    #   check_termination: 5            # [1, 1000]
+    #   eps_abs: 5.0e-06
+    #   eps_rel: 5.0e-06
+    #   max_iter: 4000
+    #   check_termination: 5
     #   polishing: false
-    #   budget_iterations: 6            # most budget corrections per solve, [1, 100]
+    #   budget_iterations: 6            # most budget corrections per solve
     # safety:                       # safety layer beyond the paper (off by default)
     #   enabled: false
-    #   radius: 1.1                     # m
-    #   check_time: 1.5                 # s
+    #   trigger_radius: 0.95            # m: a plan this close to a prediction is re-solved
+    #   radius: 1.05                    # m: collision radius of the re-solve
+    #   check_time: 1.0                 # s
     #   slack_weight: 1000.0
     #   iterations: 2
     #   brake_radius: 0.5               # m

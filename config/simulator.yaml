@@ -17,14 +17,16 @@ simulator:
     dt: 0.1                     # s
     duration: -1.0              # s; 0 = never end; negative = the scenario's (5 s head-on)
     goal_tolerance: -1.0        # m: end when all are this close; negative = scenario's
-    cmd_vel_stamped: true       # cmd_vel is TwistStamped (lockstep needs it)
+    cmd_vel_stamped: true       # cmd_vel is TwistStamped: lockstep needs it (default false)
     frame_id: odom
     robot_frame: base_link
     cmd_timeout: 0.5            # realtime: brake when cmd_vel is older (s)
     lockstep_timeout: 1.0       # lockstep: re-send the state when no answer came (s)
     wait_for_subscribers: 1     # lockstep: start when odom has this many subscribers
     # wait_for_topics: [cmd_vel, plan]   # lockstep: and when each has another subscriber
-    start_delay: 1.0            # lockstep: then wait this long (s) for all endpoints
+    # lockstep: then wait this long (s) for all endpoints (default 0.5; more margin here
+    # for every endpoint, a recorder's too, to match)
+    start_delay: 1.0
     exit_when_done: false
     metrics_file: ''            # write the episode's metrics JSON here ('' = no)
     method: ''                  # label for the metrics; '' = the planner's (/diagnostics)

@@ -1,0 +1,193 @@
+"""
+config/planner.yaml and the planner node's parameters agree with the one parameter schema.
+
+Every key of the YAML, set or commented out, is a schema parameter with the dataclass
+default, unless its comment says ``(default ...)`` and why; every parameter a running node
+declares has the schema's description and, where numeric, the schema's range.
+"""
+
+import dataclasses
+from pathlib import Path
+import re
+
+from legible_nav.core.params import field_spec, method_preset, PlannerParams, with_overrides
+import pytest
+import yaml
+
+
+ros_params = pytest.importorskip('legible_nav.nodes.ros_params', reason='rclpy needed')
+
+REPO = Path(__file__).resolve().parents[1]
+PLANNER_YAML = REPO / 'config' / 'planner.yaml'
+# A commented-out parameter line inside ros__parameters: '    # key: value' or nested deeper.
+COMMENTED_KEY = re.compile(r'^(    )# ( *[a-z_]+:.*)$')
+
+
+def schema_fields(params, prefix=''):
+    """{ROS name: (field, default)} of every field of a params dataclass, nested dotted."""
+    out = {}
+    for f in dataclasses.fields(params):
+        value = getattr(params, f.name)
+        if dataclasses.is_dataclass(value):
+            out.update(schema_fields(value, f'{prefix}{f.name}.'))
+        else:
+            out[f'{prefix}{f.name}'] = (f, value)
+    return out
+
+
+def flatten(tree, prefix=''):
+    """{'ego.markup': 1.05, ...} of nested YAML mappings."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(flatten(value, f'{prefix}{key}.'))
+        else:
+            out[f'{prefix}{key}'] = value
+    return out
+
+
+def yaml_text(value) -> str:
+    """Write a value as planner.yaml does (false, 0.0, [human])."""
+    if isinstance(value, tuple):
+        value = list(value)
+    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()
+
+
+def comment_of(lines: list[str], key: str) -> str:
+    """Return the comment of the line setting key, with the comment lines right above it."""
+    index = next(i for i, line in enumerate(lines) if re.match(rf'^\s*{key}:', line))
+    text = lines[index].partition('#')[2]
+    above = index - 1
+    while above >= 0 and lines[above].strip().startswith('#'):
+        text = lines[above].strip().lstrip('#') + ' ' + text
+        above -= 1
+    return text
+
+
+def schema_defaults() -> dict:
+    """Every planner parameter the YAML may set: method, core tunables, node parameters."""
+    params = {'method': (None, 'ours')}
+    params.update(schema_fields(PlannerParams()))
+    params.update(schema_fields(ros_params.PlannerNodeParams()))
+    return params
+
+
+def as_ros(f, value):
+    """Return a schema default as the YAML writes it (None negative, tuples as lists)."""
+    if f is not None and value is None and field_spec(f).optional:
+        return ros_params.ROS_NONE
+    return list(value) if isinstance(value, tuple) else value
+
+
+def test_every_set_key_of_planner_yaml_has_the_schema_default_or_says_why_not():
+    lines = PLANNER_YAML.read_text().splitlines()
+    values = flatten(yaml.safe_load('\n'.join(lines))['planner']['ros__parameters'])
+    schema = schema_defaults()
+    assert set(values) <= set(schema), sorted(set(values) - set(schema))
+    differing = []
+    for key, value in values.items():
+        f, default = schema[key]
+        if value != as_ros(f, default):
+            differing.append(key)
+            assert f'(default {yaml_text(default)}' in comment_of(lines, key), \
+                f'{key}: {value!r} is not the default {default!r}, and no comment says why'
+    assert differing == ['cmd_vel_stamped', 'max_planning_ms']
+    # The values are valid, too: the dataclasses accept them.
+    core = {k: v for k, v in values.items() if k in schema_fields(PlannerParams())}
+    with_overrides(PlannerParams(), core)
+    node = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()
+            if k in schema_fields(ros_params.PlannerNodeParams())}
+    ros_params.PlannerNodeParams(**node)
+
+
+def test_every_commented_out_key_of_planner_yaml_is_a_schema_tunable_with_its_default():
+    lines = PLANNER_YAML.read_text().splitlines()
+    start = lines.index('  ros__parameters:')
+    uncommented = [m.group(1) + m.group(2) for line in lines[start + 1:]
+                   if (m := COMMENTED_KEY.match(line))]
+    values = flatten(yaml.safe_load('\n'.join(uncommented)))
+    schema = schema_fields(PlannerParams())
+    assert len(values) > 30 and set(values) <= set(schema), sorted(set(values) - set(schema))
+    wrong = {key: (value, as_ros(*schema[key])) for key, value in values.items()
+             if value != as_ros(*schema[key])}
+    assert not wrong, f'commented values that are not the defaults (value, default): {wrong}'
+
+
+def node_descriptors(ros_env, *ros_args):
+    """{name: ParameterDescriptor} of every parameter a PlannerNode declares (in process)."""
+    import rclpy
+    from rclpy.context import Context
+    from legible_nav.nodes.planner import PlannerNode
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
+               args=['--ros-args', '--disable-external-lib-logs', *ros_args])
+    try:
+        node = PlannerNode(context=context)
+        try:
+            names = node.list_parameters([], 0).names
+            return dict(zip(names, node.describe_parameters(names)))
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.ros
+def test_every_planner_node_parameter_has_the_schema_description_and_range(ros_env):
+    descriptors = node_descriptors(ros_env)
+    schema = schema_defaults()
+    rclpy_own = {'use_sim_time', 'start_type_description_service'}
+    assert set(descriptors) - rclpy_own == set(schema)
+    for name, (f, default) in schema.items():
+        descriptor = descriptors[name]
+        if f is None:                     # method: a choice, not a field
+            assert descriptor.description.startswith('robot method preset (one of: ours')
+            continue
+        spec = field_spec(f)
+        assert descriptor.description == spec.doc, name
+        assert descriptor.read_only == (f.metadata.get(ros_params.CHANGE) ==
+                                        ros_params.READ_ONLY), name
+        float_range = list(descriptor.floating_point_range)
+        int_range = list(descriptor.integer_range)
+        numeric = (isinstance(default, (int, float)) and not isinstance(default, bool)) or \
+            spec.optional
+        if not spec.has_range:
+            assert not float_range and not int_range and not descriptor.additional_constraints
+            continue
+        low = ros_params.ROS_NONE if spec.optional else spec.low
+        if not numeric:                   # an array: its range holds for each element
+            assert not float_range and not int_range, name
+            assert descriptor.additional_constraints.endswith('for each element'), name
+            continue
+        (advertised,) = int_range if isinstance(default, int) else float_range
+        assert (advertised.from_value, advertised.to_value) == (low, spec.high), name
+        # ROS ranges are closed: an open end is stated, and refused by the dataclass.
+        opening = '(' if spec.low_open else '['
+        assert descriptor.additional_constraints.startswith(f'allowed range {opening}'), name
+
+
+@pytest.mark.ros
+def test_node_parameters_follow_the_method_preset_and_overrides(ros_env):
+    import rclpy
+    from rclpy.context import Context
+    from legible_nav.nodes.planner import PlannerNode
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
+               args=['--ros-args', '--disable-external-lib-logs', '-p', 'method:=oc',
+                     '-p', 'other.budget:=0.3', '-p', 'limits.v_max:=1.2',
+                     '-p', 'peripheral:=[cart]'])
+    try:
+        node = PlannerNode(context=context)
+        try:
+            oc = method_preset('oc')
+            assert node.core_params.ego == oc.ego and node.core_params.ego.budget is None
+            assert node.core_params.other.budget == 0.3
+            assert node.core_params.limits.v_max == 1.2
+            assert node.settings.peripheral == ('cart',) and node.settings.humans == ('human',)
+            assert node.get_parameter('ego.budget').value == ros_params.ROS_NONE
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
