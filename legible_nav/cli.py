@@ -1,17 +1,28 @@
 """
 Command line: ``python -m legible_nav <command>``.
 
-Commands whose modules are heavy (JAX, CVXPY) import them only when run.
+The heavy optional libraries (JAX for the HJ table, CVXPY for the reference planner,
+matplotlib for plots) are imported by the modules that use them only when they are used, so
+``--help`` and the commands that do not need them work without them installed.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import sys
 
 from legible_nav import __version__
+from legible_nav.baselines import hj_table
+from legible_nav.evaluation.metrics import episode_metrics
+from legible_nav.evaluation.plotting import plot_episode
+from legible_nav.evaluation.store import json_ready
+from legible_nav.sim.humans import HUMAN_MODELS
+from legible_nav.sim.policies import make_robot_policy, parse_overrides, ROBOT_METHODS
+from legible_nav.sim.scenarios import load_scenario_file, parse_scenario
+from legible_nav.sim.world import run_episode
 
 
 # command -> module providing add_arguments(parser) and run(args) -> int
@@ -26,8 +37,6 @@ EXTERNAL_COMMANDS = {
 
 def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `episode`."""
-    from legible_nav.sim.humans import HUMAN_MODELS
-    from legible_nav.sim.policies import ROBOT_METHODS
     parser.add_argument('--method', default='ours', choices=ROBOT_METHODS)
     parser.add_argument('--human', default='ibr', choices=HUMAN_MODELS,
                         help='model of every simulated human')
@@ -45,12 +54,6 @@ def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_episode_command(args: argparse.Namespace) -> int:
     """Simulate one episode in process and print its metrics."""
-    from legible_nav.evaluation.metrics import episode_metrics
-    from legible_nav.evaluation.store import json_ready
-    from legible_nav.sim.policies import make_robot_policy, parse_overrides
-    from legible_nav.sim.scenarios import load_scenario_file, parse_scenario
-    from legible_nav.sim.world import run_episode
-
     scenario = (load_scenario_file(args.scenario_file) if args.scenario_file
                 else parse_scenario(args.scenario))
     policy = make_robot_policy(args.method, parse_overrides(args.set) or None)
@@ -58,7 +61,6 @@ def run_episode_command(args: argparse.Namespace) -> int:
                          noise=args.noise)
     metrics = json_ready(episode_metrics(result))
     if args.plot:
-        from legible_nav.evaluation.plotting import plot_episode
         metrics['plot'] = str(plot_episode(result, args.plot))
     if args.json:
         print(json.dumps(metrics))
@@ -93,15 +95,12 @@ def add_hj_build_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_hj_build(args: argparse.Namespace) -> int:
     """Build (or find) the HJ value table and say where it is."""
-    import dataclasses
-
-    from legible_nav.baselines import hj
-    spec = hj.SMALL_GRID if args.small else hj.HJGridSpec()
+    spec = hj_table.SMALL_GRID if args.small else hj_table.HJGridSpec()
     changes = {k: v for k, v in (('shape', tuple(args.shape) if args.shape else None),
                                  ('extent', args.extent), ('horizon', args.horizon),
                                  ('accuracy', args.accuracy)) if v is not None}
     spec = dataclasses.replace(spec, **changes)
-    table = hj.build_value_table(spec, args.cache_dir, force=args.force)
+    table = hj_table.build_value_table(spec, args.cache_dir, force=args.force)
     size = table.path.stat().st_size if table.path else 0
     print(f'{table.path}  ({size / 1e6:.1f} MB, built in '
           f"{table.meta.get('build_seconds', 0.0):.0f} s)")

@@ -2,7 +2,7 @@
 
 import math
 
-from legible_nav.baselines import hj
+from legible_nav.baselines import hj, hj_table
 from legible_nav.core import dynamics
 from legible_nav.core.datatypes import Observation
 from legible_nav.core.params import method_preset
@@ -12,7 +12,7 @@ import pytest
 
 
 DT = 0.1
-SPEC = hj.SMALL_GRID          # 21 x 21 x 9 x 5 x 5: solves in ~13 s with its JIT compile
+SPEC = hj_table.SMALL_GRID          # 21 x 21 x 9 x 5 x 5: solves in seconds, JIT compile included
 PARAMS = hj.HJParams(grid=SPEC)
 GOAL = np.array([10.0, 0.0])
 
@@ -20,7 +20,7 @@ GOAL = np.array([10.0, 0.0])
 @pytest.fixture(scope='module')
 def table(tmp_path_factory):
     """Solve the small table once, into a fresh cache directory."""
-    return hj.build_value_table(SPEC, tmp_path_factory.mktemp('hj_cache'))
+    return hj_table.build_value_table(SPEC, tmp_path_factory.mktemp('hj_cache'))
 
 
 def _alone(state):
@@ -33,16 +33,16 @@ def test_table_is_cached_under_a_name_carrying_grid_and_parameters(table, monkey
     assert 'very_high' in table.path.name
     assert table.values.shape == SPEC.shape and table.values.dtype == np.float32
     # The env variable selects the cache; the file is read back, not rebuilt.
-    monkeypatch.setenv(hj.CACHE_ENV, str(table.path.parent))
-    assert hj.cache_dir() == table.path.parent
-    again = hj.load_value_table(SPEC, build=False)
+    monkeypatch.setenv(hj_table.CACHE_ENV, str(table.path.parent))
+    assert hj_table.cache_dir() == table.path.parent
+    again = hj_table.load_value_table(SPEC, build=False)
     assert np.array_equal(again.values, table.values)
     assert again.meta['spec']['shape'] == list(SPEC.shape)
     with pytest.raises(ValueError, match='built for'):
-        hj.ValueTable.load(table.path, hj.HJGridSpec(shape=(21, 21, 9, 5, 6)))
-    monkeypatch.setenv(hj.CACHE_ENV, str(table.path.parent / 'empty'))
+        hj_table.ValueTable.load(table.path, hj_table.HJGridSpec(shape=(21, 21, 9, 5, 6)))
+    monkeypatch.setenv(hj_table.CACHE_ENV, str(table.path.parent / 'empty'))
     with pytest.raises(FileNotFoundError, match='hj-build'):
-        hj.load_value_table(SPEC, build=False)
+        hj_table.load_value_table(SPEC, build=False)
 
 
 def test_value_is_negative_in_the_collision_set_and_positive_far_away(table):
@@ -205,7 +205,7 @@ def test_most_critical_agent_is_filtered_and_peripheral_agents_count(table):
 
 
 @pytest.mark.parametrize('kwargs, name', [
-    ({'grid': hj.HJGridSpec(accuracy='low')}, 'accuracy'),
+    ({'grid': hj_table.HJGridSpec(accuracy='low')}, 'accuracy'),
     ({'threshold': -5.0}, 'threshold'),
     ({'slack_weight': 0.0}, 'slack_weight'),
 ])
@@ -221,7 +221,7 @@ def test_bad_filter_parameters_raise_naming_the_parameter(kwargs, name):
 ])
 def test_bad_grid_parameters_raise_naming_the_parameter(kwargs, name):
     with pytest.raises(ValueError, match=name):
-        hj.HJGridSpec(**kwargs)
+        hj_table.HJGridSpec(**kwargs)
 
 
 def test_a_policy_refuses_a_table_built_for_another_grid(table):

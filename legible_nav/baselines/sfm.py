@@ -55,7 +55,7 @@ import time
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import validate_observation
 from legible_nav.core.datatypes import Observation, PlanDiagnostics, PlanResult, Wall
-from legible_nav.core.params import check_range as _check, Limits
+from legible_nav.core.params import check_range, Limits
 from legible_nav.core.prediction import constant_velocity_states
 import numpy as np
 
@@ -81,21 +81,21 @@ class SFMParams:
     horizon: int = 25                # steps of the returned rollout
 
     def __post_init__(self) -> None:
-        _check('relaxation_time', self.relaxation_time, 0.0, 100.0, low_open=True)
-        _check('desired_speed', self.desired_speed, 0.0, 10.0, low_open=True)
-        _check('strength', self.strength, 0.0, 1e4)
-        _check('interaction_range', self.interaction_range, 0.0, 100.0, low_open=True)
-        _check('step_time', self.step_time, 0.0, 100.0)
-        _check('fov_half_angle', self.fov_half_angle, 0.0, math.pi)
-        _check('outside_weight', self.outside_weight, 0.0, 1.0)
-        _check('wall_strength', self.wall_strength, 0.0, 1e4)
-        _check('wall_range', self.wall_range, 0.0, 100.0, low_open=True)
-        _check('radius', self.radius, 0.0, 10.0)
-        _check('arrival_deceleration', self.arrival_deceleration, 0.0,
-               self.limits.accel_max)
-        _check('speed_epsilon', self.speed_epsilon, 0.0, 10.0, low_open=True)
-        _check('dt', self.dt, 0.0, 1.0, low_open=True)
-        _check('horizon', self.horizon, 1, 400)
+        check_range('relaxation_time', self.relaxation_time, 0.0, 100.0, low_open=True)
+        check_range('desired_speed', self.desired_speed, 0.0, 10.0, low_open=True)
+        check_range('strength', self.strength, 0.0, 1e4)
+        check_range('interaction_range', self.interaction_range, 0.0, 100.0, low_open=True)
+        check_range('step_time', self.step_time, 0.0, 100.0)
+        check_range('fov_half_angle', self.fov_half_angle, 0.0, math.pi)
+        check_range('outside_weight', self.outside_weight, 0.0, 1.0)
+        check_range('wall_strength', self.wall_strength, 0.0, 1e4)
+        check_range('wall_range', self.wall_range, 0.0, 100.0, low_open=True)
+        check_range('radius', self.radius, 0.0, 10.0)
+        check_range('arrival_deceleration', self.arrival_deceleration, 0.0,
+                    self.limits.accel_max)
+        check_range('speed_epsilon', self.speed_epsilon, 0.0, 10.0, low_open=True)
+        check_range('dt', self.dt, 0.0, 1.0, low_open=True)
+        check_range('horizon', self.horizon, 1, 400)
 
 
 def goal_force(state: np.ndarray, goal: np.ndarray, params: SFMParams) -> np.ndarray:

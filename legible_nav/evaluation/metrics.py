@@ -1,5 +1,5 @@
 """
-The paper's metrics (§V-B) and the extras of algorithm.md §8, on state arrays.
+The paper's metrics (§V-B) and the extras of docs/algorithm.md §8, on state arrays.
 
 States are (T+1, 4) arrays [px, py, theta, v] sampled every dt. Angles are wrapped only where
 compared (intent-reveal time).
@@ -12,8 +12,10 @@ import math
 from typing import Any, Sequence
 
 from legible_nav.core import dynamics
+from legible_nav.core.datatypes import Observation
 from legible_nav.core.inconvenience import convenience, goal_vector
-from legible_nav.core.params import AgentCost
+from legible_nav.core.params import AgentCost, method_preset
+from legible_nav.core.planner import Planner
 from legible_nav.core.scp import goal_heading_near
 import numpy as np
 
@@ -124,9 +126,6 @@ def solo_convenience(start: tuple, goal: tuple, steps: int, dt: float) -> float:
     noise, exact dynamics: the yardstick every agent's realised inconvenience is measured
     against, whatever method drove it.
     """
-    from legible_nav.core.datatypes import Observation
-    from legible_nav.core.params import method_preset
-    from legible_nav.core.planner import Planner
     planner = Planner(method_preset('ours'), name='solo')
     x = np.array(start, float)
     states = [x]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from legible_nav.baselines.hj import HJParams, HJPolicy
+from legible_nav.baselines.sfm import SFMParams, SocialForcePolicy
 from legible_nav.core.datatypes import RobotPolicy
 from legible_nav.core.params import method_preset, METHODS, with_overrides
 from legible_nav.core.planner import Planner
@@ -26,10 +28,8 @@ def make_robot_policy(method: str, overrides: dict[str, Any] | None = None) -> R
             params = with_overrides(params, overrides)
         return Planner(params, name='robot')
     if method == 'sfm':
-        from legible_nav.baselines.sfm import SFMParams, SocialForcePolicy
         return SocialForcePolicy(SFMParams(**(overrides or {})))
     if method == 'hj':
-        from legible_nav.baselines.hj import HJParams, HJPolicy
         return HJPolicy(HJParams(**(overrides or {})))
     raise ValueError(f'unknown method {method!r}; choose one of {ROBOT_METHODS}')
 
