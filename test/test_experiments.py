@@ -6,6 +6,7 @@ whole file stays within seconds.
 """
 
 import csv
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -13,7 +14,7 @@ import subprocess
 import sys
 
 from legible_nav.cli import main
-from legible_nav.evaluation.figures import expected_figures
+from legible_nav.evaluation.paper import PAPER
 from legible_nav.evaluation.store import FIELDS, KEY_FIELDS
 from legible_nav.evaluation.trajectories import load_trajectories
 from legible_nav.sim.scenarios import load_scenario_file
@@ -24,6 +25,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 BATCH = ['--methods', 'ours,oc', '--humans', 'ibr', '--runs', '3', '--jobs', '2',
          '--duration', '1.0', '--markup-runs', '1', '--seed', '7', '--quiet']
+# What figures.draw_all writes for BATCH: per human model Fig. 4 and Fig. 5a (right), the
+# markup study's Fig. 5a (left), and the box plots over all human models.
+BATCH_FIGURES = ('fig4_trajectories_ibr.png', 'fig5a_heading_ibr.png', 'fig5a_markup.png',
+                 'fig5b_mindist.png', 'fig6_efficiency.png')
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -87,7 +92,8 @@ def test_batch_writes_config_summary_trajectories_and_every_figure(batch_dir):
     # (the paper's robot PI interquartile range; '4.75' alone also matched planning times)
     assert '4.75–5.40' not in summary
     assert '## Markup study' in summary
-    for name in expected_figures(['ours', 'oc'], ['ibr'], markup=True):
+    assert sorted(p.name for p in (batch_dir / 'figures').iterdir()) == sorted(BATCH_FIGURES)
+    for name in BATCH_FIGURES:
         assert (batch_dir / 'figures' / name).stat().st_size > 5000, name
     trajs = load_trajectories(batch_dir)
     ours = trajs[('main', 'ours', '', 'ibr')]
@@ -177,3 +183,17 @@ def test_bad_arguments_get_a_clear_error_and_write_nothing(tmp_path, capsys, arg
     assert main(['experiment', '--out', str(out), '--quiet', *args]) == 2
     assert message in capsys.readouterr().err
     assert not (out / 'runs.csv').exists()
+
+
+def test_paper_table_holds_every_cell_read_off_the_papers_figures():
+    methods = ('sfm', 'hj', 'oc', 'ours')
+    assert list(PAPER) == [(h, m) for h in ('ibr', 'oc') for m in methods]
+    for cell in PAPER.values():
+        assert list(cell) == ['robot_pi', 'human_pi', 'robot_d2g', 'human_d2g', 'min_dist']
+        assert all(len(v) == 5 for v in cell.values())
+    assert PAPER[('ibr', 'sfm')]['min_dist'] == (1.00, 0.96, 1.04, 0.17, None)
+    assert PAPER[('ibr', 'ours')]['robot_d2g'] == (3.38, None, None, 3.32, 3.54)
+    assert PAPER[('oc', 'hj')]['robot_pi'] == (10.3, 5.5, 14.7, 0.15, 19.5)
+    # Every value, its type and order as they were when the table was a dict literal.
+    digest = hashlib.sha256(repr(list(PAPER.items())).encode()).hexdigest()
+    assert digest == '9675b2c3076ca1724814a0a65e2d7bdf11fec8660cff7e6a5a53e501fbcbb715'

@@ -8,8 +8,8 @@ as the paper's reference code generates them (run, sx, sy, stheta, sv, gx, gy, g
 import math
 from pathlib import Path
 
-from legible_nav.sim.scenarios import (head_on, HEAD_ON_RUNS, head_on_set, load_scenario_file,
-                                       parse_scenario, scenario_from_dict)
+from legible_nav.sim.scenarios import (head_on, HEAD_ON_RUNS, load_scenario_file, parse_scenario,
+                                       scenario_from_dict)
 import numpy as np
 import pytest
 
@@ -20,7 +20,7 @@ REFERENCE_CSV = Path(__file__).resolve().parent / 'data' / 'headon_robot_states.
 def test_head_on_set_matches_the_reference_csv():
     ref = np.loadtxt(REFERENCE_CSV, delimiter=',', skiprows=1)[:, 1:]
     assert len(ref) == HEAD_ON_RUNS
-    for i, scenario in enumerate(head_on_set()):
+    for i, scenario in enumerate(head_on(k) for k in range(HEAD_ON_RUNS)):
         start, goal = np.array(scenario.robot.start), np.array(scenario.robot.goal)
         assert np.allclose(start, ref[i, :4], atol=1e-12)
         assert np.allclose(goal[:2], ref[i, 4:6], atol=1e-12)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import platform
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -33,6 +33,7 @@ def plot_distribution(ours_ms: np.ndarray, ref_ms: np.ndarray | None, path: str,
                       ours_cpu: np.ndarray | None = None, ref_cpu: np.ndarray | None = None,
                       note: str = '') -> str:
     """Histograms (log time axis) of both planners' per-step wall time, CPU time outlined."""
+    # Imported here: pyplot is slow to import and only --plot needs it, not the benchmark.
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -132,25 +133,39 @@ def _planner_lines(r: dict[str, Any]) -> list[str]:
     return lines
 
 
+# The tables of rows: each column a (header, cell) pair, the cell a str.format template over
+# the row's keys. The scaling table's times: wall clock, then CPU time, median / p95 / max.
+_BY_PROBLEM_COLUMNS = (
+    ('problems', '{problems}'), ('steps', '{steps}'),
+    ('ours median / p95 / max ms', '{ours_median_ms:.2f} / {ours_p95_ms:.2f} / {ours_max_ms:.2f}'),
+    ('ours CPU median ms', '{ours_cpu_median_ms:.2f}'), ('osqp_fraction', '{osqp_fraction:.2f}'),
+    ('reference median ms', '{reference_median_ms:.1f}'), ('speedup', '{speedup:.1f}'),
+    ('max plan diff mm', '{max_plan_diff_mm:.2f}'))
+_SCALING_COLUMNS = (('humans', '{humans}'), ('peripheral', '{peripheral}'),
+                    ('horizon', '{horizon}'),
+                    *((f'{clock}{stat} ms', f'{{{key}{stat}_ms:.2f}}')
+                      for clock, key in (('', ''), ('CPU ', 'cpu_'))
+                      for stat in ('median', 'p95', 'max')))
+
+
+def _columns_table(columns: Sequence[tuple[str, str]],
+                   rows: Iterable[dict[str, Any]]) -> list[str]:
+    """Return the Markdown table of rows with these (header, cell template) columns."""
+    header = '| ' + ' | '.join(name for name, _ in columns) + ' |'
+    cells = '| ' + ' | '.join(cell for _, cell in columns) + ' |'
+    return _table(header, (cells.format(**row) for row in rows))
+
+
 def _by_problem_lines(groups: list[dict[str, Any]]) -> list[str]:
     """Format the table by group of problems (the head-on runs, each scenario file)."""
-    return _table('| problems | steps | ours median / p95 / max ms | ours CPU median ms | '
-                  'osqp_fraction | reference median ms | speedup | max plan diff mm |',
-                  (f"| {g['problems']} | {g['steps']} | {g['ours_median_ms']:.2f} / "
-                   f"{g['ours_p95_ms']:.2f} / {g['ours_max_ms']:.2f} | "
-                   f"{g['ours_cpu_median_ms']:.2f} | {g['osqp_fraction']:.2f} | "
-                   f"{g['reference_median_ms']:.1f} | {g['speedup']:.1f} | "
-                   f"{1e3 * g['max_plan_diff_m']:.2f} |" for g in groups))
+    return _columns_table(_BY_PROBLEM_COLUMNS,
+                          (dict(g, max_plan_diff_mm=1e3 * g['max_plan_diff_m'])
+                           for g in groups))
 
 
 def _scaling_lines(rows: list[dict[str, Any]]) -> list[str]:
     """Format the scaling table, one row per (humans, peripheral, horizon) case."""
-    return _table('| humans | peripheral | horizon | median ms | p95 ms | max ms | '
-                  'CPU median ms | CPU p95 ms | CPU max ms |',
-                  (f"| {row['humans']} | {row['peripheral']} | {row['horizon']} | "
-                   f"{row['median_ms']:.2f} | {row['p95_ms']:.2f} | "
-                   f"{row['max_ms']:.2f} | {row['cpu_median_ms']:.2f} | "
-                   f"{row['cpu_p95_ms']:.2f} | {row['cpu_max_ms']:.2f} |" for row in rows))
+    return _columns_table(_SCALING_COLUMNS, rows)
 
 
 def _node_lines(n: dict[str, Any]) -> list[str]:

@@ -53,16 +53,6 @@ def _label(method: str) -> str:
     return METHOD_LABELS.get(method, method)
 
 
-def expected_figures(methods: list[str], humans: list[str], markup: bool) -> list[str]:
-    """Return the file names ``draw_all`` writes for these methods and human models."""
-    names = [f'fig4_trajectories_{h}.png' for h in humans]
-    names += [f'fig5a_heading_{h}.png' for h in humans]
-    if markup:
-        names.append('fig5a_markup.png')
-    names += ['fig5b_mindist.png', 'fig6_efficiency.png']
-    return names
-
-
 def _main_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [r for r in rows if r['study'] == MAIN]
 

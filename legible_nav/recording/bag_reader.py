@@ -175,17 +175,6 @@ def _iter_messages(path: Path, topics: Iterable[str] | None, notes: list[str],
         reader.close()
 
 
-def iter_bag(path: str | Path, topics: Iterable[str] | None = None,
-             notes: list[str] | None = None) -> Iterator[BagMessage]:
-    """
-    Yield the messages of a rosbag2 directory (or .mcap/.db3 file) in time order.
-
-    Messages that cannot be decoded come with ``message=None``; the reasons (and other
-    warnings) are appended to notes when given.
-    """
-    return _iter_messages(Path(path), topics, [] if notes is None else notes, {})
-
-
 def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> BagContents:
     """Read a bag into decoded messages per topic (all topics, or the given ones)."""
     path = Path(path)

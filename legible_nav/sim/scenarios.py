@@ -108,11 +108,6 @@ def head_on(index: int) -> Scenario:
     return Scenario(name=f'head-on:{index}', robot=robot, humans=(human,), duration=5.0)
 
 
-def head_on_set() -> list[Scenario]:
-    """All 199 head-on runs."""
-    return [head_on(i) for i in range(HEAD_ON_RUNS)]
-
-
 def _pair(value: Any, what: str) -> tuple[float, float]:
     v = [float(x) for x in value]
     if len(v) != 2 or not all(math.isfinite(x) for x in v):
