@@ -1,7 +1,7 @@
 """
 The paper's equity and safety claims, closed loop on the first 10 head-on runs.
 
-Against the cooperative IBR human (algorithm.md §6), with the paper's 5 s episodes and
+Against the cooperative IBR human (docs/algorithm.md §6), with the paper's 5 s episodes and
 seeded noise: Ours leaves the human less path irregularity than SFM does (median human PI,
 paper Fig. 6: 5.4 vs 12.6 rad), and Ours never comes closer than 0.95 m (paper Fig. 5b: all
 runs 0.97-1.07 m). Runs through the batch runner (two spawned workers), real planner and SFM.

@@ -80,8 +80,8 @@ def exact_qcqp(cost, x0, goal, lin, others, budget, solver):
                                   + cp.sum_squares(us - lin.controls))
            + cp.sum(cp.multiply(np.tile(disc, (len(others), 1)), cp.square(eps))))
     prob = cp.Problem(cp.Minimize(obj), cons)
-    # Clarabel needs these tolerances on this QCQP (its defaults fail or are inaccurate,
-    # qp_notes.md); ECOS solves it at its defaults.
+    # Clarabel needs these tolerances on this QCQP: at its defaults it fails or answers
+    # inaccurately. ECOS solves it at its defaults.
     kwargs = ({'tol_gap_abs': 1e-6, 'tol_gap_rel': 1e-6, 'tol_feas': 1e-6}
               if solver == 'CLARABEL' else {})
     prob.solve(solver=solver, **kwargs)

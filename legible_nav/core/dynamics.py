@@ -41,7 +41,8 @@ for _m in range(_HALF_TERMS):
         _SERIES[_HALF_TERMS + _m, 2 * _k + 1] = \
             (-1)**_m / (math.factorial(2 * _m + 1) * (2 * _m + _k + 2))
 # The same coefficients by plain power of phi (row n for phi^n): one power table phi^0..phi^13
-# is one numpy call (np.vander multiplies; ** with integer exponents calls pow, 5x slower).
+# is one numpy call (np.vander multiplies; ** with integer exponents calls pow, slower:
+# docs/performance.md).
 _POWERS = 2 * _HALF_TERMS
 _SERIES_BY_POWER = np.empty_like(_SERIES)
 _SERIES_BY_POWER[0::2] = _SERIES[:_HALF_TERMS]

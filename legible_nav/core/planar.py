@@ -34,9 +34,9 @@ def yaw_to_zw(yaw: float) -> tuple[float, float]:
 
     (sin, cos)(yaw / 2) rounded to floats does not always decode to the same yaw to the last
     bit, so among the floats within SEARCH_ULPS of them (all unit quaternions to rounding)
-    the first pair that decodes to exactly yaw is used. Measured on 22 000 yaws in
-    [-2 pi, 2 pi]: every one but a subnormal has such a pair. |yaw| > pi gives w < 0, the
-    same rotation, which keeps the decoded yaw continuous across +-pi.
+    the first pair that decodes to exactly yaw is used; all but subnormal yaws have one
+    (docs/deviations.md #24). |yaw| > pi gives w < 0, the same rotation, which keeps the
+    decoded yaw continuous across +-pi.
     """
     yaw = float(yaw)
     half = 0.5 * yaw

@@ -77,8 +77,8 @@ def problem_set(quick: bool, seed: int) -> list[tuple[Scenario, str, int, int | 
     runs = QUICK_HEAD_ON_RUNS if quick else HEAD_ON_RUNS
     steps = QUICK_STEPS if quick else None
     cases = [(head_on(i), 'ibr', seed + i, steps) for i in runs]
-    # the scenario files bring new problem shapes, which the reference compiles anew (~1 s
-    # each): left out of the quick set
+    # the scenario files bring new problem shapes, which the reference compiles anew
+    # (docs/performance.md): left out of the quick set
     files = [] if quick else sorted(config_path('scenarios').glob('*.yaml'))
     for k, path in enumerate(files):
         cases.append((load_scenario_file(path), 'ibr', seed + 1000 + k, None))

@@ -8,16 +8,15 @@ message definitions and RIHS01 type hashes of ``bag_types`` (rosbags' Jazzy type
 ``ros2 bag info/play``, Foxglove, ``rosbags`` and the ``mcap`` + ``mcap-ros2-support`` readers
 decode them.
 
-Crash safety (measured with rosbags 0.11.9, see ``BagWriter.flush``): rosbags keeps the
-current MCAP chunk in memory and writes it only when it exceeds 1 MiB (a constant, not an
-option), and it writes the MCAP summary and ``metadata.yaml`` only in ``close()``. At
-10 Hz x a few KiB per message that chunk holds minutes of data, all lost on SIGKILL. The
-writer therefore closes the pending chunk and flushes the file to the OS every
-``flush_period_s`` (1 s): a SIGKILL then loses at most the last period (the OS keeps what
-was written; only a power cut or kernel crash could lose more, which fsync would address).
-A bag whose writer was killed has no MCAP footer and no ``metadata.yaml``;
-``bag_recovery.recover_bag`` copies every complete chunk into a new, closed bag
-(``python -m legible_nav bag recover DIR``).
+Crash safety (rosbags 0.11.9, see ``BagWriter.flush``): rosbags keeps the current MCAP chunk in
+memory and writes it only when it exceeds 1 MiB (a constant, not an option), and it writes the
+MCAP summary and ``metadata.yaml`` only in ``close()``. At 10 Hz x a few KiB per message that
+chunk holds minutes of data, all lost on SIGKILL. The writer therefore closes the pending chunk
+and flushes the file to the OS every ``flush_period_s`` (1 s): a SIGKILL then loses at most the
+last period (the OS keeps what was written; only a power cut or kernel crash could lose more,
+which fsync would address). A bag whose writer was killed has no MCAP footer and no
+``metadata.yaml``; ``bag_recovery.recover_bag`` copies every complete chunk into a new, closed
+bag (``python -m legible_nav bag recover DIR``).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """
-Simulated humans for experiments (algorithm.md §6).
+Simulated humans for experiments (docs/algorithm.md §6).
 
 A planning human is the same IBR planner as the robot's, seen from the human's side with its
 own parameters (``params.human_preset``) and its own model of the robot; the robot never sees
