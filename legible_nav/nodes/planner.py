@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import collections
 import time
-from typing import Any
+from typing import Any, Callable, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
@@ -29,6 +29,7 @@ from legible_nav.core.datatypes import PlanResult
 from legible_nav.core.params import METHODS, PlannerParams
 from legible_nav.core.planner import Planner
 from legible_nav.core.safety import braking_control
+from legible_nav.evaluation.metrics import timing_stats
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import quiet_after_shutdown, subscribe_goal, Throttle
@@ -46,11 +47,19 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 
+T = TypeVar('T')
+
 NODE_NAME = 'planner'
 PLANNING = 'planning'
 WAITING = 'waiting_for_input'
 STOPPED = 'stopped'
 FALLBACK_BRAKE = 'fallback_brake'
+
+
+def _track_pose(msg: PoseStamped, frame_id: str, topic: str) -> tuple[float, float, float]:
+    """Return (x, y, yaw) of a track's pose; InvalidMessage in another frame or if bad."""
+    conv.check_frame(msg.header.frame_id, frame_id, topic)
+    return conv.pose_to_xy_yaw(msg.pose, 'pose')
 
 
 class PlanningStats:
@@ -85,14 +94,14 @@ class PlanningStats:
     def values(self, mode: str, reason: str, method: str) -> dict[str, Any]:
         """Return everything /diagnostics reports."""
         times = np.array(self.planning_ms) if self.planning_ms else None
+        spread = timing_stats(self.planning_ms, 'planning_ms_{}')
         values: dict[str, Any] = {
             'mode': mode, 'reason': reason, 'method': method,
             'plans': int(len(self.planning_ms)),
             'planning_ms_last': float(times[-1]) if times is not None else None,
             'planning_ms_mean': float(times.mean()) if times is not None else None,
-            'planning_ms_max': float(times.max()) if times is not None else None,
-            'planning_ms_median': float(np.median(times)) if times is not None else None,
-            'planning_ms_p95': float(np.percentile(times, 95)) if times is not None else None,
+            # max before median and p95: the order /diagnostics has always had
+            'planning_ms_max': spread.pop('planning_ms_max'), **spread,
             'deadline_overruns': self.overruns, 'deadline_hits': self.deadline_hits,
             'fallback_steps': sum(n for m, n in self.counts.items()
                                   if m.startswith('fallback')),
@@ -226,20 +235,24 @@ class PlannerNode(Node):
             self.get_logger().warning(f'{key}: {err} (ignored; {self.stats.rejected} inputs '
                                       f'rejected so far)')
 
-    def _on_odom(self, msg: Odometry) -> None:
+    def _converted(self, key: str, convert: Callable[..., T], *args: Any) -> T | None:
+        """Return convert(*args), or None after rejecting the input when it is invalid."""
         try:
-            state = conv.odometry_to_state(msg, self.settings.frame_id)
+            return convert(*args)
         except conv.InvalidMessage as err:
-            self._reject('odom', err)
+            self._reject(key, err)
+            return None
+
+    def _on_odom(self, msg: Odometry) -> None:
+        state = self._converted('odom', conv.odometry_to_state, msg, self.settings.frame_id)
+        if state is None:
             return
         self.inputs.set_odometry(state, conv.stamp_to_ns(msg.header.stamp), self._now_ns())
         self._on_input()
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        try:
-            goal = conv.goal_from_pose(msg, self.settings.frame_id)
-        except conv.InvalidMessage as err:
-            self._reject('goal_pose', err)
+        goal = self._converted('goal_pose', conv.goal_from_pose, msg, self.settings.frame_id)
+        if goal is None:
             return
         if self.inputs.goal is None or not np.array_equal(goal, self.inputs.goal):
             self.get_logger().info(f'goal [{goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}]')
@@ -247,29 +260,26 @@ class PlannerNode(Node):
         self._on_input()
 
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
-        try:
-            conv.check_frame(msg.header.frame_id, self.settings.frame_id, f'{name}/pose')
-            xy_yaw = conv.pose_to_xy_yaw(msg.pose, 'pose')
-        except conv.InvalidMessage as err:
-            self._reject(f'{name}/pose', err)
+        topic = f'{name}/pose'
+        xy_yaw = self._converted(topic, _track_pose, msg, self.settings.frame_id, topic)
+        if xy_yaw is None:
             return
         self.inputs.set_pose(name, xy_yaw, conv.stamp_to_ns(msg.header.stamp), self._now_ns())
         self._on_input()
 
     def _on_twist(self, name: str, msg: TwistStamped) -> None:
-        try:
-            velocity = conv.twist_velocity(msg, self.settings.frame_id)
-        except conv.InvalidMessage as err:
-            self._reject(f'{name}/twist', err)
+        velocity = self._converted(f'{name}/twist', conv.twist_velocity, msg,
+                                   self.settings.frame_id)
+        if velocity is None:
             return
         self.inputs.set_velocity(name, velocity, conv.stamp_to_ns(msg.header.stamp))
         self._on_input()
 
     def _on_human_goal(self, name: str, msg: PoseStamped) -> None:
-        try:
-            self.inputs.tracks[name].goal = conv.goal_from_pose(msg, self.settings.frame_id)
-        except conv.InvalidMessage as err:
-            self._reject(f'{name}/goal_pose', err)
+        goal = self._converted(f'{name}/goal_pose', conv.goal_from_pose, msg,
+                               self.settings.frame_id)
+        if goal is not None:
+            self.inputs.tracks[name].goal = goal
 
     @quiet_after_shutdown
     def _on_input(self) -> None:

@@ -45,6 +45,11 @@ def _node_field(default: Any, low: float | None = None, high: float | None = Non
     return field(default=default, metadata={**spec(low, high, doc=doc), CHANGE: change})
 
 
+def _read_only(default: Any, doc: str) -> Any:
+    """Return a PlannerNodeParams field that rclpy refuses to change while the node runs."""
+    return _node_field(default, doc=doc, change=READ_ONLY)
+
+
 @dataclass(frozen=True)
 class PlannerNodeParams:
     """The planner node's own parameters (besides ``method`` and the core's tunables)."""
@@ -66,20 +71,16 @@ class PlannerNodeParams:
         (), doc='ids of agents predicted at constant velocity, never modelled as responding',
         change=RESTART)
     rate_hz: float = _node_field(10.0, 0.1, 100.0, doc='planning rate (Hz)', change=RESTART)
-    cmd_vel_stamped: bool = _node_field(
-        False, doc='publish cmd_vel as TwistStamped (as Nav2 enable_stamped_cmd_vel) instead '
-        'of Twist', change=READ_ONLY)
-    frame_id: str = _node_field(
-        'odom', doc='world frame of poses and goals; messages in other frames are rejected',
-        change=READ_ONLY)
-    robot_frame: str = _node_field(
-        'base_link', doc='frame_id of a stamped cmd_vel', change=READ_ONLY)
-    lockstep: bool = _node_field(
-        False, doc='plan once per new state set (odometry and every track with the same '
-        'stamp) and answer with its stamp, for the lockstep simulator', change=READ_ONLY)
-    walls_file: str = _node_field(
-        '', doc="a scenario YAML whose 'walls' the planner avoids ('' = none)",
-        change=READ_ONLY)
+    cmd_vel_stamped: bool = _read_only(False, 'publish cmd_vel as TwistStamped (as Nav2 '
+                                       'enable_stamped_cmd_vel) instead of Twist')
+    frame_id: str = _read_only('odom', 'world frame of poses and goals; messages in other '
+                               'frames are rejected')
+    robot_frame: str = _read_only('base_link', 'frame_id of a stamped cmd_vel')
+    lockstep: bool = _read_only(False, 'plan once per new state set (odometry and every track '
+                                'with the same stamp) and answer with its stamp, for the '
+                                'lockstep simulator')
+    walls_file: str = _read_only('', "a scenario YAML whose 'walls' the planner avoids ('' = "
+                                 'none)')
 
     def __post_init__(self) -> None:
         check_fields(self)
