@@ -23,7 +23,8 @@ from ros_harness import mcap_messages
 import yaml
 
 
-# The message types the nodes publish (ros_interface.md) and the recorder records.
+# The message types the nodes publish (README.md, "Running it on a robot") and the recorder
+# records.
 NODE_TYPES = [
     'nav_msgs/msg/Odometry', 'nav_msgs/msg/Path', 'geometry_msgs/msg/PoseStamped',
     'geometry_msgs/msg/Twist', 'geometry_msgs/msg/TwistStamped',

@@ -28,6 +28,12 @@ Time = pytest.importorskip('builtin_interfaces.msg').Time
 STAMP = Time(sec=3, nanosec=200_000_000)
 
 
+def _level_of(status) -> int:
+    """Return the level of a DiagnosticStatus as an int (rclpy gives bytes)."""
+    level = status.level
+    return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
+
+
 def test_every_heading_survives_the_quaternion_round_trip_to_the_last_bit():
     rng = np.random.default_rng(0)
     yaws = np.concatenate([rng.uniform(-2 * math.pi, 2 * math.pi, 5000),
@@ -150,7 +156,7 @@ def test_diagnostics_round_trip():
     arr = conv.diagnostic_array(STAMP, 'planner: legible_nav planner', 1, 'fallback',
                                 {'plans': 3, 'planning_ms_max': 12.5, 'last': None})
     status = arr.status[0]
-    assert conv.level_of(status) == conv.level_of(DiagnosticStatus(level=DiagnosticStatus.WARN))
+    assert _level_of(status) == _level_of(DiagnosticStatus(level=DiagnosticStatus.WARN)) == 1
     assert conv.diagnostic_values(status) == {'plans': '3', 'planning_ms_max': '12.5',
                                               'last': ''}
 

@@ -61,11 +61,6 @@ def _request_stop(signum: int, frame: FrameType | None) -> None:
         raise KeyboardInterrupt(f'repeated shutdown signal ({signal.Signals(signum).name})')
 
 
-def received_signals() -> tuple[int, ...]:
-    """Return the shutdown signals this process has received so far (for log messages)."""
-    return tuple(signum for signum, _ in _received_signals)
-
-
 def _program_name() -> str:
     name = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else 'node'
     return name[:-3] if name.endswith('.py') else name

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
 from legible_nav.core import planar
@@ -49,12 +49,6 @@ def ns_to_stamp(ns: int) -> Time:
     """Integer nanoseconds -> builtin_interfaces/Time."""
     ns = int(ns)
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
-
-
-def seconds_to_duration(seconds: float) -> Duration:
-    """Seconds -> builtin_interfaces/Duration (for marker lifetimes)."""
-    ns = int(round(seconds * NS_PER_S))
-    return Duration(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
 
 
 def normalize_frame(frame_id: str) -> str:
@@ -361,14 +355,3 @@ def diagnostic_array(stamp: Time, name: str, level: int, message: str,
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
     """Return the key/values of a DiagnosticStatus as a dict of strings."""
     return {kv.key: kv.value for kv in status.values}
-
-
-def level_of(status: DiagnosticStatus) -> int:
-    """Return the level of a DiagnosticStatus as an int (rclpy gives bytes)."""
-    level = status.level
-    return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
-
-
-def finite_or_none(values: Iterable[float]) -> list[float | None]:
-    """Floats with NaN/inf replaced by None (JSON-ready)."""
-    return [float(v) if math.isfinite(v) else None for v in values]

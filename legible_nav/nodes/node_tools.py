@@ -15,7 +15,7 @@ import time
 from typing import Any, Callable
 
 from geometry_msgs.msg import PoseStamped
-from legible_nav.core.params import check_range as core_check_range, range_text
+from legible_nav.core.params import range_text
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
@@ -50,7 +50,8 @@ def declare(node: Node, name: str, default: Any, description: str, *,
     [low, high] becomes the descriptor's range; for an array it holds for each element and is
     only stated. ROS ranges are closed: with ``low_open``/``high_open`` the descriptor still
     allows the bound itself and only ``additional_constraints`` says "(low, high]"; the
-    caller refuses the bound (the core's dataclasses do for their fields, or ``check_range``).
+    caller refuses the bound (the core's dataclasses do for their fields, or
+    ``core.params.check_range`` with ``number_format='g'``, as the descriptor prints it).
     """
     text = description
     if choices:
@@ -87,12 +88,6 @@ def declare(node: Node, name: str, default: Any, description: str, *,
         raise ValueError(f'parameter {name} = {value!r} is not allowed; choose one of '
                          f'{list(choices)}')
     return value
-
-
-def check_range(name: str, value: float, low: float, high: float, *,
-                low_open: bool = False) -> None:
-    """Raise ValueError naming the parameter unless low <= value <= high (low < value)."""
-    core_check_range(name, value, low, high, low_open=low_open, number_format='g')
 
 
 class Throttle:

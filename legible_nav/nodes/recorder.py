@@ -13,11 +13,10 @@ time from the node clock (simulated time with ``use_sim_time``; 0 until the firs
 
 SIGINT and SIGTERM close the bag (MCAP summary + ``metadata.yaml``); the node logs the bag
 path and per-topic message counts. A SIGKILL (or a crash, or power loss) loses what came
-after the last flushed chunk: up to ``flush_period`` plus the 0.25 s flush check (measured:
-0.40-1.09 s of messages lost with the default 1 s), and leaves no ``metadata.yaml``;
-``python -m legible_nav bag recover DIR``
-copies every complete message into a closed bag ``DIR_recovered`` with its
-``metadata.yaml`` (the killed directory is left as it was). See docs/reliability.md.
+after the last flushed chunk: up to ``flush_period`` plus the 0.25 s flush check (what
+was measured is in docs/reliability.md), and leaves no ``metadata.yaml``;
+``python -m legible_nav bag recover DIR`` copies every complete message into a closed bag
+``DIR_recovered`` with its ``metadata.yaml`` (the killed directory is left as it was).
 
 Parameters: ``topics`` (string array; relative names resolve in the node's namespace and
 follow remaps), ``output`` (bag directory, default ``bags/run_<UTC time>``; an existing
@@ -32,8 +31,9 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+from legible_nav.core.params import check_range
 from legible_nav.nodes.common import run_node
-from legible_nav.nodes.node_tools import check_range, declare
+from legible_nav.nodes.node_tools import declare
 from legible_nav.recording.bag_errors import BagError
 from legible_nav.recording.bag_types import is_known_type, make_qos, type_hash
 from legible_nav.recording.bag_writer import BagWriter, DEFAULT_FLUSH_PERIOD_S
@@ -46,8 +46,8 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import Qos
 
 
-#: What a closed-loop run publishes (see docs: ros_interface.md); relative names resolve in
-#: the recorder's namespace.
+#: What a closed-loop run publishes (the planner's topics are listed in README.md, "Running
+#: it on a robot"); relative names resolve in the recorder's namespace.
 DEFAULT_TOPICS = [
     'odom', 'goal_pose', 'cmd_vel', 'plan', 'markers', '/diagnostics', '/clock',
     'human/pose', 'human/twist', 'human/odom', 'human/goal_pose', 'human/cmd_vel',
@@ -129,11 +129,12 @@ class RecorderNode(Node):
         self.discovery_period = declare(self, 'discovery_period', 0.5,
                                         'seconds between looks for new publishers',
                                         low=0.0, high=60.0)
-        check_range('discovery_period', self.discovery_period, 0.0, 60.0, low_open=True)
+        check_range('discovery_period', self.discovery_period, 0.0, 60.0, low_open=True,
+                    number_format='g')
         flush_period = declare(self, 'flush_period', DEFAULT_FLUSH_PERIOD_S,
                                'seconds of data a crash may lose at most',
                                low=0.0, high=600.0)
-        check_range('flush_period', flush_period, 0.0, 600.0, low_open=True)
+        check_range('flush_period', flush_period, 0.0, 600.0, low_open=True, number_format='g')
         self.queue_depth = declare(self, 'queue_depth', 100,
                                    'subscription queue per topic (messages)', low=1, high=100000)
         if not topics or not all(isinstance(t, str) and t for t in topics):
