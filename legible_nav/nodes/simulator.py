@@ -21,11 +21,13 @@ When the episode ends (``duration``, or every agent at its goal) the node logs t
 (``evaluation.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
 publishes them as JSON on ``episode/metrics`` (std_msgs/String, latched), writes them to
 ``metrics_file`` and, with ``exit_when_done``, exits.
+
+The parameters are declared in ``declare_settings`` and checked, without ROS, in
+``simulator_setup`` (the scenario's overrides, each human's model and topic id).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 import time
@@ -34,11 +36,19 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from legible_nav.core.params import Limits
-from legible_nav.evaluation.metrics import (diagnostic_number, planner_episode_metrics,
-                                            planner_status_values)
+from legible_nav.evaluation.metrics import (diagnostic_number, episode_metrics,
+                                            planner_episode_metrics, planner_status_values,
+                                            timing_stats)
+from legible_nav.evaluation.store import json_ready
 from legible_nav.nodes import conversions as conv
+from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import declare, quiet_after_shutdown, Throttle
 from legible_nav.nodes.ros_params import declare_fields
+from legible_nav.nodes.simulator_setup import (episode_scenario, human_models, human_topic_ids,
+                                               MODES, overridden_agents, SimulatorSettings)
+from legible_nav.sim.humans import HUMAN_MODELS
+from legible_nav.sim.scenarios import parse_scenario, Scenario
+from legible_nav.sim.world import DEFAULT_NOISE, TELEOP, World
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -50,67 +60,88 @@ from std_msgs.msg import String
 
 
 NODE_NAME = 'simulator'
-MODES = ('lockstep', 'realtime')
+#: The start and goal overrides of the scenario's agents: parameter name and description.
+AGENT_OVERRIDES = (
+    ('robot_start', 'override of the robot start [x, y, theta, v]'),
+    ('robot_goal', 'override of the robot goal [x, y] or [x, y, heading]'),
+    ('human_starts', 'override of the human starts, 4 numbers per human'),
+    ('human_goals', 'override of the human goals, 2 (or 3 with heading) per human'),
+)
 
 
-def _scenario_with_overrides(node: Node):
-    """Load the scenario of parameter ``scenario``, with the optional start/goal overrides."""
-    from legible_nav.sim.scenarios import AgentSpec, parse_scenario
-
+def _declare_scenario(node: Node) -> tuple[Scenario, bool]:
+    """Declare the scenario's parameters; return it (overrides applied) and if it never ends."""
     spec = declare(node, 'scenario', 'head-on:0', "'head-on:K' (K in 0..198, the paper's "
                    'head-on set) or the path of a scenario YAML file', read_only=True)
     try:
         scenario = parse_scenario(spec)
     except ValueError as err:
         raise ValueError(f'parameter scenario = {spec!r}: {err}') from None
-    robot_start = declare(node, 'robot_start', Parameter.Type.DOUBLE_ARRAY,
-                          'override of the robot start [x, y, theta, v]', read_only=True)
-    robot_goal = declare(node, 'robot_goal', Parameter.Type.DOUBLE_ARRAY,
-                         'override of the robot goal [x, y] or [x, y, heading]',
-                         read_only=True)
-    human_starts = declare(node, 'human_starts', Parameter.Type.DOUBLE_ARRAY,
-                           'override of the human starts, 4 numbers per human',
-                           read_only=True)
-    human_goals = declare(node, 'human_goals', Parameter.Type.DOUBLE_ARRAY,
-                          'override of the human goals, 2 (or 3 with heading) per human',
-                          read_only=True)
-    robot = scenario.robot
-    if robot_start is not None or robot_goal is not None:
-        start = list(robot_start) if robot_start is not None else list(robot.start)
-        goal = list(robot_goal) if robot_goal is not None else list(robot.goal)
-        try:
-            robot = AgentSpec.make(start, goal)
-        except ValueError as err:
-            raise ValueError(f'parameters robot_start / robot_goal: {err}') from None
-    humans = scenario.humans
-    if human_starts is not None or human_goals is not None:
-        starts = np.asarray(human_starts if human_starts is not None
-                            else [v for h in humans for v in h.start], float)
-        if starts.size == 0 or starts.size % 4:
-            raise ValueError(f'parameter human_starts takes 4 numbers per human, got '
-                             f'{starts.size}')
-        n_h = starts.size // 4
-        goals = np.asarray(human_goals if human_goals is not None
-                           else [v for h in humans for v in h.goal], float)
-        if goals.size not in (2 * n_h, 3 * n_h):
-            raise ValueError(f'parameter human_goals takes 2 or 3 numbers for each of the '
-                             f'{n_h} humans, got {goals.size}')
-        goals = goals.reshape(n_h, -1)
-        try:
-            humans = tuple(AgentSpec.make(s, g) for s, g in zip(starts.reshape(n_h, 4), goals))
-        except ValueError as err:
-            raise ValueError(f'parameters human_starts / human_goals: {err}') from None
+    robot, humans = overridden_agents(scenario, *[
+        declare(node, name, Parameter.Type.DOUBLE_ARRAY, description, read_only=True)
+        for name, description in AGENT_OVERRIDES])
     duration = declare(node, 'duration', -1.0, 'episode length (s); 0 = never end; '
                        "negative = the scenario's", low=-1.0, high=1e6, read_only=True)
     tolerance = declare(node, 'goal_tolerance', -1.0, 'end when every agent is this close to '
                         "its goal (m); 0 = never; negative = the scenario's", low=-1.0,
                         high=100.0, read_only=True)
-    changes: dict[str, Any] = {'robot': robot, 'humans': humans}
-    if duration > 0:
-        changes['duration'] = duration
-    if tolerance >= 0:
-        changes['goal_tolerance'] = tolerance
-    return dataclasses.replace(scenario, **changes), duration == 0
+    return episode_scenario(scenario, robot, humans, duration, tolerance)
+
+
+def declare_settings(node: Node) -> SimulatorSettings:
+    """Declare every parameter of the simulator, one after the other, and check each."""
+    mode = declare(node, 'mode', 'lockstep', 'lockstep (wait for the planner each step, '
+                   'reproducible) or realtime (wall clock)', choices=MODES, read_only=True)
+    scenario, never_end = _declare_scenario(node)
+    n_h = len(scenario.humans)
+    dt = declare(node, 'dt', 0.1, 'simulation step (s)', low=1e-3, high=1.0, read_only=True)
+    models = human_models(declare(
+        node, 'human_mode', 'ibr', 'how every human moves: teleop or a model '
+        f"({', '.join(HUMAN_MODELS)}); a comma-separated list gives one per human",
+        read_only=True), n_h)
+    seed = declare(node, 'seed', 0, 'seed of the human control noise', low=0, high=2**31 - 1,
+                   read_only=True)
+    noise = declare(node, 'noise', DEFAULT_NOISE, 'human control noise: u (1 + noise xi)',
+                    low=0.0, high=10.0, read_only=True)
+    limits = declare_fields(node, Limits(), 'limits.', read_only=True)
+    human_ids = human_topic_ids(declare(
+        node, 'humans', Parameter.Type.STRING_ARRAY, 'topic prefixes of the humans; default '
+        "'human' for one, else human_0, human_1, ...", read_only=True), n_h)
+    cmd_vel_stamped = declare(node, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped (else '
+                              'Twist)', read_only=True)
+    if mode == 'lockstep' and not cmd_vel_stamped:
+        raise ValueError('parameter mode = lockstep needs cmd_vel_stamped = true: each '
+                         'command is matched to its state by the stamp')
+    # Keyword arguments are evaluated in order: the parameters are declared as listed.
+    return SimulatorSettings(
+        mode=mode, scenario=scenario, never_end=never_end, dt=dt, models=models, seed=seed,
+        noise=noise, limits=limits, human_ids=human_ids, cmd_vel_stamped=cmd_vel_stamped,
+        frame_id=declare(node, 'frame_id', 'odom', 'world frame', read_only=True),
+        robot_frame=declare(node, 'robot_frame', 'base_link', 'robot body frame',
+                            read_only=True),
+        cmd_timeout=declare(node, 'cmd_timeout', 0.5, 'realtime: brake when no cmd_vel '
+                            'arrived for this long (s)', low=0.0, high=3600.0),
+        lockstep_timeout=declare(node, 'lockstep_timeout', 1.0, 'lockstep: re-publish the '
+                                 'state when no answer came for this long (s)', low=0.01,
+                                 high=3600.0),
+        wait_for_subscribers=declare(node, 'wait_for_subscribers', 1, 'lockstep: start once '
+                                     'odom has this many subscribers (planner + recorder = 2)',
+                                     low=0, high=100),
+        wait_for_topics=tuple(node.resolve_topic_name(t) for t in declare(
+            node, 'wait_for_topics', Parameter.Type.STRING_ARRAY, 'lockstep: also start only '
+            'once each of these topics has a subscriber other than this node (a recorder of '
+            "the planner's topics, say)", read_only=True) or []),
+        start_delay=declare(node, 'start_delay', 0.5, 'lockstep: wait this long (s) after the '
+                            'subscribers appeared, so that every endpoint has matched',
+                            low=0.0, high=60.0),
+        exit_when_done=declare(node, 'exit_when_done', False, 'exit when the episode ends'),
+        metrics_file=declare(node, 'metrics_file', '', "write the metrics JSON here ('' = do "
+                             'not)'),
+        method_label=declare(node, 'method', '', "method name for the metrics; '' = the "
+                             "planner's, from /diagnostics"),
+        diagnostics_timeout=declare(node, 'diagnostics_timeout', 2.0, 'at the end, wait this '
+                                    "long (s) for the planner's /diagnostics (planning times, "
+                                    'fallbacks)', low=0.0, high=60.0))
 
 
 class SimulatorNode(Node):
@@ -118,106 +149,15 @@ class SimulatorNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        from legible_nav.sim.humans import HUMAN_MODELS
-        from legible_nav.sim.world import DEFAULT_NOISE, TELEOP, World
-
-        self.mode = declare(self, 'mode', 'lockstep', 'lockstep (wait for the planner each '
-                            'step, reproducible) or realtime (wall clock)', choices=MODES,
-                            read_only=True)
-        scenario, never_end = _scenario_with_overrides(self)
-        n_h = len(scenario.humans)
-        self.dt = declare(self, 'dt', 0.1, 'simulation step (s)', low=1e-3, high=1.0,
-                          read_only=True)
-        human_mode = declare(self, 'human_mode', 'ibr', 'how every human moves: teleop or '
-                             f"a model ({', '.join(HUMAN_MODELS)}); a comma-separated list "
-                             'gives one per human', read_only=True)
-        models = [m.strip() for m in human_mode.split(',')]
-        if len(models) == 1:
-            models = models * n_h
-        for m in models:
-            if m != TELEOP and m not in HUMAN_MODELS:
-                raise ValueError(f'parameter human_mode = {human_mode!r}: unknown mode {m!r}; '
-                                 f'choose {TELEOP} or one of {list(HUMAN_MODELS)}')
-        if len(models) != n_h:
-            raise ValueError(f'parameter human_mode = {human_mode!r} lists {len(models)} '
-                             f'modes for {n_h} humans')
-        self.seed = declare(self, 'seed', 0, 'seed of the human control noise', low=0,
-                            high=2**31 - 1, read_only=True)
-        noise = declare(self, 'noise', DEFAULT_NOISE, 'human control noise: u (1 + noise xi)',
-                        low=0.0, high=10.0, read_only=True)
-        limits = declare_fields(self, Limits(), 'limits.', read_only=True)
-        ids = declare(self, 'humans', Parameter.Type.STRING_ARRAY, 'topic prefixes of the '
-                      "humans; default 'human' for one, else human_0, human_1, ...",
-                      read_only=True)
-        self.human_ids = list(ids) if ids else (['human'] if n_h == 1 else
-                                                [f'human_{i}' for i in range(n_h)])
-        if len(self.human_ids) != n_h:
-            raise ValueError(f'parameter humans lists {len(self.human_ids)} ids for the '
-                             f'{n_h} humans of the scenario')
-        self.peripheral_ids = [f'peripheral_{i}' for i in range(len(scenario.peripheral))]
-        self.cmd_vel_stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is '
-                                       'TwistStamped (else Twist)', read_only=True)
-        if self.mode == 'lockstep' and not self.cmd_vel_stamped:
-            raise ValueError('parameter mode = lockstep needs cmd_vel_stamped = true: each '
-                             'command is matched to its state by the stamp')
-        self.frame_id = declare(self, 'frame_id', 'odom', 'world frame', read_only=True)
-        self.robot_frame = declare(self, 'robot_frame', 'base_link', 'robot body frame',
-                                   read_only=True)
-        self.cmd_timeout = declare(self, 'cmd_timeout', 0.5, 'realtime: brake when no '
-                                   'cmd_vel arrived for this long (s)', low=0.0, high=3600.0)
-        self.lockstep_timeout = declare(self, 'lockstep_timeout', 1.0, 'lockstep: re-publish '
-                                        'the state when no answer came for this long (s)',
-                                        low=0.01, high=3600.0)
-        self.wait_for_subscribers = declare(
-            self, 'wait_for_subscribers', 1, 'lockstep: start once odom has this many '
-            'subscribers (planner + recorder = 2)', low=0, high=100)
-        wait_topics = declare(
-            self, 'wait_for_topics', Parameter.Type.STRING_ARRAY, 'lockstep: also start only '
-            'once each of these topics has a subscriber other than this node (a recorder of '
-            "the planner's topics, say)", read_only=True) or []
-        self.wait_for_topics = [self.resolve_topic_name(t) for t in wait_topics]
-        self.start_delay = declare(self, 'start_delay', 0.5, 'lockstep: wait this long (s) '
-                                   'after the subscribers appeared, so that every endpoint '
-                                   'has matched', low=0.0, high=60.0)
-        self.exit_when_done = declare(self, 'exit_when_done', False, 'exit when the episode '
-                                      'ends')
-        self.metrics_file = declare(self, 'metrics_file', '', 'write the metrics JSON here '
-                                    "('' = do not)")
-        self.method_label = declare(self, 'method', '', "method name for the metrics; '' = "
-                                    "the planner's, from /diagnostics")
-        self.diagnostics_timeout = declare(
-            self, 'diagnostics_timeout', 2.0, 'at the end, wait this long (s) for the '
-            "planner's /diagnostics (planning times, fallbacks)", low=0.0, high=60.0)
-
-        self.world = World(scenario, models, seed=self.seed, noise=noise, limits=limits,
-                           dt=self.dt)
-        if never_end:
+        self.settings = s = declare_settings(self)
+        self.world = World(s.scenario, s.models, seed=s.seed, noise=s.noise, limits=s.limits,
+                           dt=s.dt)
+        if s.never_end:
             self.world.max_steps = 2**62
-        self.models = models
-        self.teleop = {i for i, m in enumerate(models) if m == TELEOP}
-        self.dt_ns = int(round(self.dt * conv.NS_PER_S))
-
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.odom_pub = self.create_publisher(Odometry, 'odom', 10)
-        self.goal_pub = self.create_publisher(PoseStamped, 'goal_pose', latched)
-        self.metrics_pub = self.create_publisher(String, 'episode/metrics', latched)
-        self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) \
-            if self.mode == 'lockstep' else None
-        self.agent_pubs = {}
-        for name in self.human_ids + self.peripheral_ids:
-            self.agent_pubs[name] = (
-                self.create_publisher(PoseStamped, f'{name}/pose', 10),
-                self.create_publisher(TwistStamped, f'{name}/twist', 10),
-                self.create_publisher(Odometry, f'{name}/odom', 10),
-                self.create_publisher(PoseStamped, f'{name}/goal_pose', latched))
-        cmd_type = TwistStamped if self.cmd_vel_stamped else Twist
-        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, 10)
-        self.teleop_cmd: dict[int, tuple[float, float]] = {}
-        for i in sorted(self.teleop):
-            self.create_subscription(Twist, f'{self.human_ids[i]}/cmd_vel',
-                                     lambda m, i=i: self._on_teleop(i, m), 10)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.teleop = {i for i, m in enumerate(s.models) if m == TELEOP}
+        self.dt_ns = int(round(s.dt * conv.NS_PER_S))
+        self._create_publishers()
+        self._create_subscriptions()
 
         self.cmd: tuple[float, float] | None = None
         self.cmd_received = 0.0          # monotonic s
@@ -228,21 +168,48 @@ class SimulatorNode(Node):
         self.latencies_ms: list[float] = []
         self.pending_humans: np.ndarray | None = None
         self.last_omega = 0.0
-        self.last_human_omega = np.zeros(n_h)
+        self.last_human_omega = np.zeros(len(s.human_ids))
         self.planner_diag: dict[str, str] | None = None
         self.metrics: dict[str, Any] | None = None
         self.exit_code: int | None = None
         self._throttle = Throttle(5.0)
         self._publish_goals()
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.mode == 'lockstep':
+        if s.mode == 'lockstep':
             self.create_timer(0.01, self._lockstep_tick, clock=wall)
         else:
-            self.create_timer(self.dt, self._realtime_tick, clock=wall)
+            self.create_timer(s.dt, self._realtime_tick, clock=wall)
         self.get_logger().info(
-            f'{self.mode}: scenario {scenario.name}, humans {dict(zip(self.human_ids, models))}'
-            f', seed {self.seed}, {self.world.max_steps if not never_end else "unlimited"} '
-            f'steps of {self.dt:g} s')
+            f'{s.mode}: scenario {s.scenario.name}, humans {dict(zip(s.human_ids, s.models))}'
+            f', seed {s.seed}, {self.world.max_steps if not s.never_end else "unlimited"} '
+            f'steps of {s.dt:g} s')
+
+    def _create_publishers(self) -> None:
+        """Publish the states, goals and metrics (and /clock in lockstep)."""
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', 10)
+        self.goal_pub = self.create_publisher(PoseStamped, 'goal_pose', latched)
+        self.metrics_pub = self.create_publisher(String, 'episode/metrics', latched)
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) \
+            if self.settings.mode == 'lockstep' else None
+        self.agent_pubs = {}
+        for name in [*self.settings.human_ids, *self.settings.peripheral_ids]:
+            self.agent_pubs[name] = (
+                self.create_publisher(PoseStamped, f'{name}/pose', 10),
+                self.create_publisher(TwistStamped, f'{name}/twist', 10),
+                self.create_publisher(Odometry, f'{name}/odom', 10),
+                self.create_publisher(PoseStamped, f'{name}/goal_pose', latched))
+
+    def _create_subscriptions(self) -> None:
+        """Subscribe the robot's and the teleoperated humans' commands and /diagnostics."""
+        cmd_type = TwistStamped if self.settings.cmd_vel_stamped else Twist
+        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, 10)
+        self.teleop_cmd: dict[int, tuple[float, float]] = {}
+        for i in sorted(self.teleop):
+            self.create_subscription(Twist, f'{self.settings.human_ids[i]}/cmd_vel',
+                                     lambda m, i=i: self._on_teleop(i, m), 10)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
 
     # ------------------------------------------------------------ inputs
     @quiet_after_shutdown
@@ -252,7 +219,7 @@ class SimulatorNode(Node):
         except conv.InvalidMessage as err:
             self.get_logger().warning(f'cmd_vel: {err} (ignored)', throttle_duration_sec=5.0)
             return
-        if self.mode == 'lockstep':
+        if self.settings.mode == 'lockstep':
             stamp = conv.stamp_to_ns(msg.header.stamp)
             if self.phase not in ('stepping', 'final answer') or stamp != self.awaiting:
                 return        # an answer to an older state, or a repeat
@@ -270,7 +237,7 @@ class SimulatorNode(Node):
         try:
             self.teleop_cmd[i] = conv.command_from_message(msg)
         except conv.InvalidMessage as err:
-            self.get_logger().warning(f'{self.human_ids[i]}/cmd_vel: {err} (ignored)',
+            self.get_logger().warning(f'{self.settings.human_ids[i]}/cmd_vel: {err} (ignored)',
                                       throttle_duration_sec=5.0)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -297,13 +264,13 @@ class SimulatorNode(Node):
         if self.phase == 'starting':
             subs = self.odom_pub.get_subscription_count()
             pubs = self.count_publishers(self.resolve_topic_name('cmd_vel'))
-            unheard = [t for t in self.wait_for_topics if not self._other_subscribers(t)]
-            if subs < self.wait_for_subscribers or pubs < 1 or unheard:
+            unheard = [t for t in self.settings.wait_for_topics if not self._other_subscribers(t)]
+            if subs < self.settings.wait_for_subscribers or pubs < 1 or unheard:
                 self.phase_since = now
                 if unheard and self._throttle.ready('unheard'):
                     self.get_logger().info(f'waiting for subscribers of {unheard}')
                 return
-            if now - self.phase_since < self.start_delay:
+            if now - self.phase_since < self.settings.start_delay:
                 return
             self.get_logger().info(f'{subs} odom subscribers, {pubs} cmd_vel publishers: '
                                    f'starting')
@@ -311,20 +278,20 @@ class SimulatorNode(Node):
             self._publish_state()
             self._prepare_humans()
         elif self.phase in ('stepping', 'final answer'):
-            if now - self.published_at > self.lockstep_timeout:
+            if now - self.published_at > self.settings.lockstep_timeout:
                 if self.phase == 'final answer':
                     self._set_phase('diagnostics')
                     return
                 self.get_logger().warning(
                     f'no cmd_vel for the state at t = {self.world.time:.2f} s after '
-                    f'{self.lockstep_timeout:g} s: publishing it again')
+                    f'{self.settings.lockstep_timeout:g} s: publishing it again')
                 self._publish_state(repeat=True)
         elif self.phase == 'diagnostics':
             final = (self.world.steps - 1) * self.dt_ns
             diag = self.planner_diag
             covered = diag is not None and diag.get('last_stamp_ns', '') not in ('', 'None') \
                 and int(diag['last_stamp_ns']) >= final
-            if covered or now - self.phase_since > self.diagnostics_timeout:
+            if covered or now - self.phase_since > self.settings.diagnostics_timeout:
                 self._finish()
 
     @quiet_after_shutdown
@@ -337,9 +304,10 @@ class SimulatorNode(Node):
             return        # done: the last state stays the last one recorded
         self.pending_humans = None
         self._prepare_humans()
-        fresh = self.cmd is not None and time.monotonic() - self.cmd_received <= self.cmd_timeout
+        timeout = self.settings.cmd_timeout
+        fresh = self.cmd is not None and time.monotonic() - self.cmd_received <= timeout
         if not fresh and self.cmd is not None:
-            self.get_logger().warning(f'cmd_vel older than cmd_timeout {self.cmd_timeout:g} s:'
+            self.get_logger().warning(f'cmd_vel older than cmd_timeout {timeout:g} s:'
                                       f' braking', throttle_duration_sec=5.0)
         if not fresh:
             self.cmd = (0.0, 0.0)
@@ -367,27 +335,27 @@ class SimulatorNode(Node):
         self.last_human_omega = humans[:, 0].copy()
         if world.done:
             self._publish_state()
-            if self.mode == 'lockstep':
+            if self.settings.mode == 'lockstep':
                 self._set_phase('final answer')   # let the planner answer the last state
             else:
                 self._set_phase('diagnostics')
                 self._finish()
             return
         self._publish_state()
-        if self.mode == 'lockstep':
+        if self.settings.mode == 'lockstep':
             self._prepare_humans()
 
     # ------------------------------------------------------------ outputs
     def _publish_goals(self) -> None:
-        stamp = conv.ns_to_stamp(0)
-        self.goal_pub.publish(conv.goal_to_pose(self.world.robot_goal, stamp, self.frame_id))
-        for i, name in enumerate(self.human_ids):
+        stamp, frame_id = conv.ns_to_stamp(0), self.settings.frame_id
+        self.goal_pub.publish(conv.goal_to_pose(self.world.robot_goal, stamp, frame_id))
+        for i, name in enumerate(self.settings.human_ids):
             self.agent_pubs[name][3].publish(conv.goal_to_pose(self.world.human_goals[i],
-                                                               stamp, self.frame_id))
+                                                               stamp, frame_id))
 
     def _publish_state(self, repeat: bool = False) -> None:
-        world = self.world
-        if self.mode == 'lockstep':
+        world, s = self.world, self.settings
+        if s.mode == 'lockstep':
             stamp_ns = self._stamp_ns()
             self.clock_pub.publish(ClockMsg(clock=conv.ns_to_stamp(stamp_ns)))
             self.awaiting = stamp_ns
@@ -395,25 +363,22 @@ class SimulatorNode(Node):
             stamp_ns = self.get_clock().now().nanoseconds
         stamp = conv.ns_to_stamp(stamp_ns)
         self.published_at = time.monotonic()
-        self.odom_pub.publish(conv.state_to_odometry(world.robot, stamp, self.frame_id,
-                                                     self.robot_frame, self.last_omega))
+        self.odom_pub.publish(conv.state_to_odometry(world.robot, stamp, s.frame_id,
+                                                     s.robot_frame, self.last_omega))
         agents = [(name, world.human[i], self.last_human_omega[i])
-                  for i, name in enumerate(self.human_ids)]
-        agents += [(name, world.peripheral[i], 0.0) for i, name in enumerate(self.peripheral_ids)]
+                  for i, name in enumerate(s.human_ids)]
+        agents += [(name, world.peripheral[i], 0.0) for i, name in enumerate(s.peripheral_ids)]
         for name, state, omega in agents:
             pose_pub, twist_pub, odom_pub, _ = self.agent_pubs[name]
             body = f'{name}/base_link'
-            pose_pub.publish(conv.state_to_pose(state, stamp, self.frame_id))
+            pose_pub.publish(conv.state_to_pose(state, stamp, s.frame_id))
             twist_pub.publish(conv.state_to_twist(state, stamp, body))
-            odom_pub.publish(conv.state_to_odometry(state, stamp, self.frame_id, body, omega))
+            odom_pub.publish(conv.state_to_odometry(state, stamp, s.frame_id, body, omega))
 
     def episode_metrics(self) -> dict[str, Any]:
         """Return the metrics of the episode so far, in the ``episode --json`` schema."""
-        from legible_nav.evaluation.store import json_ready
-        from legible_nav.evaluation.metrics import episode_metrics, timing_stats
-
         diag = self.planner_diag or {}
-        method = self.method_label or diag.get('method') or 'unknown'
+        method = self.settings.method_label or diag.get('method') or 'unknown'
         metrics = episode_metrics(self.world.result(method))
         if diag:
             planner = planner_episode_metrics(diag)
@@ -442,12 +407,12 @@ class SimulatorNode(Node):
             f"{m['fallback_steps']}")
         self.get_logger().info(f'metrics {text}')
         self.metrics_pub.publish(String(data=text))
-        if self.metrics_file:
-            path = Path(self.metrics_file)
+        if self.settings.metrics_file:
+            path = Path(self.settings.metrics_file)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(text + '\n')
             self.get_logger().info(f'metrics written to {path}')
-        if self.exit_when_done:
+        if self.settings.exit_when_done:
             # Linger briefly so the latched metrics and the last messages reach everyone.
             self.create_timer(0.5, self._exit, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -458,7 +423,6 @@ class SimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``simulator``."""
-    from legible_nav.nodes.common import run_node
     return run_node(SimulatorNode, args)
 
 

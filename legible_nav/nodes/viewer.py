@@ -13,6 +13,9 @@ With a display the view is a matplotlib window, whose events are pumped from a R
 (so the node spins in the main thread like every other node). Headless (``headless: true``,
 no display, or ``MPLBACKEND=Agg``) it renders offscreen and writes PNG frames to
 ``frames_dir``, for tests and for making a video.
+
+The parameters are declared in ``declare_settings``; ``viewer_settings`` (without ROS or
+matplotlib) checks them, turns key presses into commands and chooses the area shown.
 """
 
 from __future__ import annotations
@@ -27,7 +30,9 @@ from typing import Any
 
 from geometry_msgs.msg import PoseStamped, Twist
 from legible_nav.nodes import conversions as conv
+from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import declare, quiet_after_shutdown
+from legible_nav.nodes.viewer_settings import ViewerSettings
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 import numpy as np
@@ -48,55 +53,50 @@ def display_available() -> bool:
     return bool(os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY'))
 
 
+def declare_settings(node: Node) -> ViewerSettings:
+    """Declare every parameter of the viewer, one after the other; ValueError on a bad one."""
+    # Keyword arguments are evaluated in order: the parameters are declared as listed.
+    return ViewerSettings(
+        human_ids=tuple(declare(node, 'humans', ['human'], 'ids of the humans to draw',
+                                read_only=True) or []),
+        teleop_human=declare(node, 'teleop_human', 'human', 'the human the keys drive '
+                             "(<id>/cmd_vel); '' = no keyboard driving", read_only=True),
+        frame_id=declare(node, 'frame_id', 'odom', 'world frame', read_only=True),
+        headless=declare(node, 'headless', False, 'render offscreen (frames to frames_dir)',
+                         read_only=True),
+        frames_dir=declare(node, 'frames_dir', '', "write PNG frames here ('' = no)",
+                           read_only=True),
+        frame_rate=declare(node, 'frame_rate', 10.0, 'redraws per second', low=0.1, high=60.0,
+                           read_only=True),
+        max_frames=declare(node, 'max_frames', 0, 'frames to write; 0 = unlimited', low=0,
+                           high=10**7, read_only=True),
+        exit_after_frames=declare(node, 'exit_after_frames', False, 'exit once max_frames '
+                                  'frames are written', read_only=True),
+        view=declare(node, 'view', [0.0, 0.0, 0.0, 0.0], 'shown area [xmin, xmax, ymin, ymax] '
+                     '(m); all zero = fit the agents and goals', read_only=True),
+        agent_radius=declare(node, 'agent_radius', 0.5, 'radius of each drawn disc (m) = half '
+                             'the collision radius', low=0.0, high=10.0),
+        speed_step=declare(node, 'speed_step', 0.1, 'speed change per key (m/s)', low=0.0,
+                           high=5.0),
+        turn_step=declare(node, 'turn_step', 0.2, 'turn-rate change per key (rad/s)', low=0.0,
+                          high=5.0),
+        max_speed=declare(node, 'max_speed', 1.5, 'keyboard speed limit (m/s)', low=0.0,
+                          high=10.0),
+        max_turn=declare(node, 'max_turn', 1.0, 'keyboard turn-rate limit (rad/s)', low=0.0,
+                         high=10.0))
+
+
 class ViewerNode(Node):
     """The viewer node; raises ValueError at construction on a bad parameter."""
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.human_ids = list(declare(self, 'humans', ['human'], 'ids of the humans to draw',
-                                      read_only=True) or [])
-        self.teleop_human = declare(self, 'teleop_human', 'human', 'the human the keys drive '
-                                    "(<id>/cmd_vel); '' = no keyboard driving",
-                                    read_only=True)
-        self.frame_id = declare(self, 'frame_id', 'odom', 'world frame', read_only=True)
-        headless = declare(self, 'headless', False, 'render offscreen (frames to frames_dir)',
-                           read_only=True)
-        self.frames_dir = declare(self, 'frames_dir', '', "write PNG frames here ('' = no)",
-                                  read_only=True)
-        self.frame_rate = declare(self, 'frame_rate', 10.0, 'redraws per second', low=0.1,
-                                  high=60.0, read_only=True)
-        self.max_frames = declare(self, 'max_frames', 0, 'frames to write; 0 = unlimited',
-                                  low=0, high=10**7, read_only=True)
-        self.exit_after_frames = declare(self, 'exit_after_frames', False, 'exit once '
-                                         'max_frames frames are written', read_only=True)
-        view = declare(self, 'view', [0.0, 0.0, 0.0, 0.0], 'shown area [xmin, xmax, ymin, '
-                       'ymax] (m); all zero = fit the agents and goals', read_only=True)
-        self.agent_radius = declare(self, 'agent_radius', 0.5, 'radius of each drawn disc (m)'
-                                    ' = half the collision radius', low=0.0, high=10.0)
-        self.speed_step = declare(self, 'speed_step', 0.1, 'speed change per key (m/s)',
-                                  low=0.0, high=5.0)
-        self.turn_step = declare(self, 'turn_step', 0.2, 'turn-rate change per key (rad/s)',
-                                 low=0.0, high=5.0)
-        self.max_speed = declare(self, 'max_speed', 1.5, 'keyboard speed limit (m/s)',
-                                 low=0.0, high=10.0)
-        self.max_turn = declare(self, 'max_turn', 1.0, 'keyboard turn-rate limit (rad/s)',
-                                low=0.0, high=10.0)
-        if len(view) != 4 or (any(view) and not (view[0] < view[1] and view[2] < view[3])):
-            raise ValueError(f'parameter view = {list(view)} must be [xmin, xmax, ymin, ymax] '
-                             f'with xmin < xmax and ymin < ymax (or all zero)')
-        self.view = list(view) if any(view) else None
-
-        import matplotlib
-        if headless or not display_available():
-            if not headless:
-                self.get_logger().warning('no display (DISPLAY / WAYLAND_DISPLAY): rendering '
-                                          'headless')
-            matplotlib.use('Agg')
-        self.headless = matplotlib.get_backend().lower() in NON_INTERACTIVE
-        if self.headless and not self.frames_dir:
+        self.settings = s = declare_settings(self)
+        self.headless = self._choose_backend()
+        if self.headless and not s.frames_dir:
             self.get_logger().warning('headless without frames_dir: nothing will be shown')
-        if self.frames_dir:
-            Path(self.frames_dir).mkdir(parents=True, exist_ok=True)
+        if s.frames_dir:
+            Path(s.frames_dir).mkdir(parents=True, exist_ok=True)
 
         self.lock = threading.Lock()
         self.robot: np.ndarray | None = None
@@ -106,7 +106,7 @@ class ViewerNode(Node):
         self.plan: np.ndarray | None = None
         self.predictions: dict[str, np.ndarray] = {}
         self.trails = {name: collections.deque(maxlen=TRAIL_LENGTH)
-                       for name in ['robot'] + self.human_ids}
+                       for name in ['robot', *s.human_ids]}
         self.status = 'waiting for the planner'
         self.metrics_text = ''
         self.command = (0.0, 0.0)
@@ -114,6 +114,31 @@ class ViewerNode(Node):
         self.exit_code: int | None = None
         self._closed = False
 
+        self._create_subscriptions()
+        self.teleop_pub = self.create_publisher(Twist, f'{s.teleop_human}/cmd_vel', 10) \
+            if s.teleop_human else None
+
+        self._build_figure()
+        self.create_timer(1.0 / s.frame_rate, self._on_frame)
+        self.get_logger().info(
+            f"{'headless' if self.headless else 'window'}"
+            f"{f', frames to {s.frames_dir}' if s.frames_dir else ''}; humans "
+            f"{list(s.human_ids)}; keys drive {s.teleop_human or 'nobody'}")
+
+    def _choose_backend(self) -> bool:
+        """Render offscreen when asked or without a display; tell whether it is headless."""
+        # Imported here, as in _build_figure: only a viewer that draws loads matplotlib, and
+        # the backend must be chosen before pyplot is imported.
+        import matplotlib
+        if self.settings.headless or not display_available():
+            if not self.settings.headless:
+                self.get_logger().warning('no display (DISPLAY / WAYLAND_DISPLAY): rendering '
+                                          'headless')
+            matplotlib.use('Agg')
+        return matplotlib.get_backend().lower() in NON_INTERACTIVE
+
+    def _create_subscriptions(self) -> None:
+        """Subscribe the robot's and every human's state, goal, plan and prediction topics."""
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(Odometry, 'odom', self._on_odom, 10)
@@ -121,7 +146,7 @@ class ViewerNode(Node):
         self.create_subscription(PathMsg, 'plan', self._on_plan, 10)
         self.create_subscription(MarkerArray, 'markers', self._on_markers, 10)
         self.create_subscription(String, 'episode/metrics', self._on_metrics, latched)
-        for name in self.human_ids:
+        for name in self.settings.human_ids:
             self.create_subscription(PoseStamped, f'{name}/pose',
                                      lambda m, n=name: self._on_human(n, m),
                                      qos_profile_sensor_data)
@@ -129,20 +154,11 @@ class ViewerNode(Node):
                                      lambda m, n=name: self._on_human_goal(n, m), latched)
             self.create_subscription(PathMsg, f'{name}/predicted_path',
                                      lambda m, n=name: self._on_prediction(n, m), 10)
-        self.teleop_pub = self.create_publisher(Twist, f'{self.teleop_human}/cmd_vel', 10) \
-            if self.teleop_human else None
-
-        self._build_figure()
-        self.create_timer(1.0 / self.frame_rate, self._on_frame)
-        self.get_logger().info(
-            f"{'headless' if self.headless else 'window'}"
-            f"{f', frames to {self.frames_dir}' if self.frames_dir else ''}; humans "
-            f"{self.human_ids}; keys drive {self.teleop_human or 'nobody'}")
 
     # ------------------------------------------------------------ inputs
     def _on_odom(self, msg: Odometry) -> None:
         try:
-            state = conv.odometry_to_state(msg, self.frame_id)
+            state = conv.odometry_to_state(msg, self.settings.frame_id)
         except conv.InvalidMessage as err:
             self.get_logger().warning(f'odom: {err}', throttle_duration_sec=5.0)
             return
@@ -153,13 +169,13 @@ class ViewerNode(Node):
     def _on_goal(self, msg: PoseStamped) -> None:
         try:
             with self.lock:
-                self.robot_goal = conv.goal_from_pose(msg, self.frame_id)
+                self.robot_goal = conv.goal_from_pose(msg, self.settings.frame_id)
         except conv.InvalidMessage as err:
             self.get_logger().warning(f'goal_pose: {err}', throttle_duration_sec=5.0)
 
     def _on_human(self, name: str, msg: PoseStamped) -> None:
         try:
-            state = conv.pose_twist_to_state(msg, None, self.frame_id)
+            state = conv.pose_twist_to_state(msg, None, self.settings.frame_id)
         except conv.InvalidMessage as err:
             self.get_logger().warning(f'{name}/pose: {err}', throttle_duration_sec=5.0)
             return
@@ -170,7 +186,7 @@ class ViewerNode(Node):
     def _on_human_goal(self, name: str, msg: PoseStamped) -> None:
         try:
             with self.lock:
-                self.human_goals[name] = conv.goal_from_pose(msg, self.frame_id)
+                self.human_goals[name] = conv.goal_from_pose(msg, self.settings.frame_id)
         except conv.InvalidMessage as err:
             self.get_logger().warning(f'{name}/goal_pose: {err}', throttle_duration_sec=5.0)
 
@@ -210,28 +226,16 @@ class ViewerNode(Node):
         """Change the keyboard command and publish it (one Twist per key press)."""
         if self.teleop_pub is None or key is None:
             return
-        v, w = self.command
-        key = key.lower()
-        if key in ('up', 'w'):
-            v += self.speed_step
-        elif key in ('down', 's'):
-            v -= self.speed_step
-        elif key in ('left', 'a'):
-            w += self.turn_step
-        elif key in ('right', 'd'):
-            w -= self.turn_step
-        elif key in (' ', 'space', 'x'):
-            v, w = 0.0, 0.0
-        else:
+        command = self.settings.command_after(self.command, key)
+        if command is None:
             return
-        v = min(max(v, 0.0), self.max_speed)
-        w = min(max(w, -self.max_turn), self.max_turn)
-        self.command = (round(v, 6), round(w, 6))
-        self.teleop_pub.publish(conv.command_message(self.command[0], self.command[1], False))
+        self.command = command
+        self.teleop_pub.publish(conv.command_message(command[0], command[1], False))
 
     # ------------------------------------------------------------ drawing
     def _build_figure(self) -> None:
-        import matplotlib
+        """Make the figure and an artist for every agent, plan and prediction."""
+        import matplotlib          # lazily: see _choose_backend
         if not self.headless:
             # Free the keys we drive with from matplotlib's navigation shortcuts.
             for name in list(matplotlib.rcParams):
@@ -245,19 +249,19 @@ class ViewerNode(Node):
         ax = self.ax
         ax.set_aspect('equal')
         ax.grid(True, alpha=0.3)
-        ax.set_xlabel(f'x (m, {self.frame_id})')
+        ax.set_xlabel(f'x (m, {self.settings.frame_id})')
         ax.set_ylabel('y (m)')
         robot_c, human_c = conv.ROBOT_COLOR, conv.HUMAN_COLOR
-        self.robot_disc = Circle((0, 0), self.agent_radius, color=robot_c, alpha=0.5,
-                                 visible=False)
+        radius = self.settings.agent_radius
+        self.robot_disc = Circle((0, 0), radius, color=robot_c, alpha=0.5, visible=False)
         ax.add_patch(self.robot_disc)
         self.robot_heading, = ax.plot([], [], '-', color=robot_c, lw=2)
         self.robot_trail, = ax.plot([], [], '-', color=robot_c, lw=1, alpha=0.6)
         self.robot_goal_art, = ax.plot([], [], '*', ms=14, color=robot_c)
         self.plan_art, = ax.plot([], [], '.-', color=robot_c, ms=3, lw=1, label='robot plan')
         self.human_arts = {}
-        for name in self.human_ids:
-            disc = Circle((0, 0), self.agent_radius, color=human_c, alpha=0.5, visible=False)
+        for name in self.settings.human_ids:
+            disc = Circle((0, 0), radius, color=human_c, alpha=0.5, visible=False)
             ax.add_patch(disc)
             self.human_arts[name] = {
                 'disc': disc, 'heading': ax.plot([], [], '-', color=human_c, lw=2)[0],
@@ -273,21 +277,6 @@ class ViewerNode(Node):
             self.fig.canvas.manager.set_window_title('legible_nav viewer')
             plt.show(block=False)
 
-    def _limits(self) -> list[float]:
-        if self.view:
-            return self.view
-        pts = [p for p in [self.robot, self.robot_goal, *self.humans.values(),
-                           *self.human_goals.values()] if p is not None]
-        if not pts:
-            return [-1.0, 11.0, -3.0, 3.0]
-        xy = np.array([p[:2] for p in pts])
-        lo, hi = xy.min(axis=0) - 1.5, xy.max(axis=0) + 1.5
-        # 16:9-ish, never smaller than 6 m x 4 m
-        cx, cy = (lo + hi) / 2
-        w = max(hi[0] - lo[0], 6.0, (hi[1] - lo[1]) * 16 / 9)
-        h = max(hi[1] - lo[1], 4.0, w * 9 / 16)
-        return [cx - w / 2, cx + w / 2, cy - h / 2, cy + h / 2]
-
     @staticmethod
     def _heading_line(state: np.ndarray, length: float) -> tuple[list, list]:
         return ([state[0], state[0] + length * math.cos(state[2])],
@@ -301,7 +290,7 @@ class ViewerNode(Node):
             plan, preds = self.plan, dict(self.predictions)
             trails = {k: np.array(v) for k, v in self.trails.items()}
             status, metrics = self.status, self.metrics_text
-        r = self.agent_radius
+        r = self.settings.agent_radius
         if robot is not None:
             self.robot_disc.center = (robot[0], robot[1])
             self.robot_disc.set_visible(True)
@@ -326,12 +315,13 @@ class ViewerNode(Node):
                 arts['prediction'].set_data(preds[name][:, 0], preds[name][:, 1])
         lines = [f'planner: {status}']
         if self.teleop_pub is not None:
-            lines.append(f'{self.teleop_human}: v {self.command[0]:.2f} m/s, omega '
+            lines.append(f'{self.settings.teleop_human}: v {self.command[0]:.2f} m/s, omega '
                          f'{self.command[1]:.2f} rad/s; {KEY_HELP}')
         if metrics:
             lines.append(metrics)
         self.status_art.set_text('\n'.join(lines))
-        x0, x1, y0, y1 = self._limits()
+        x0, x1, y0, y1 = self.settings.shown_area([robot, goal, *humans.values(),
+                                                   *goals.values()])
         self.ax.set_xlim(x0, x1)
         self.ax.set_ylim(y0, y1)
 
@@ -343,12 +333,12 @@ class ViewerNode(Node):
         if not self.headless:
             self.fig.canvas.draw_idle()
             self.fig.canvas.flush_events()    # delivers key presses to on_key
-        if self.frames_dir and (self.max_frames == 0 or self.frames_written < self.max_frames):
-            path = Path(self.frames_dir) / f'frame_{self.frames_written:05d}.png'
+        s = self.settings
+        if s.frames_dir and (s.max_frames == 0 or self.frames_written < s.max_frames):
+            path = Path(s.frames_dir) / f'frame_{self.frames_written:05d}.png'
             self.fig.savefig(path)
             self.frames_written += 1
-        if self.exit_after_frames and self.max_frames and \
-                self.frames_written >= self.max_frames:
+        if s.exit_after_frames and s.max_frames and self.frames_written >= s.max_frames:
             self.get_logger().info(f'{self.frames_written} frames written: exiting')
             self.exit_code = 0
             raise SystemExit(0)
@@ -368,7 +358,6 @@ class ViewerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``viewer``."""
-    from legible_nav.nodes.common import run_node
     return run_node(ViewerNode, args)
 
 
