@@ -1,9 +1,5 @@
 """The simulator node's settings and their checks (nodes/simulator_setup.py), without ROS."""
 
-from pathlib import Path
-import subprocess
-import sys
-
 from legible_nav.nodes.simulator_setup import (episode_scenario, human_models, human_topic_ids,
                                                overridden_agents)
 from legible_nav.sim.scenarios import AgentSpec, parse_scenario
@@ -11,15 +7,6 @@ import pytest
 
 
 HEAD_ON = parse_scenario('head-on:0')
-
-
-def test_the_module_loads_neither_rclpy_nor_any_message_package():
-    code = ('import sys, legible_nav.nodes.simulator_setup; '
-            'print([m for m in sys.modules if m.startswith("rclpy") or "_msgs" in m or '
-            '"_interfaces" in m])')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         check=True, cwd=Path(__file__).resolve().parents[1])
-    assert out.stdout.strip() == '[]', out.stdout
 
 
 def test_without_overrides_the_agents_are_the_scenarios():

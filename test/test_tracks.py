@@ -36,10 +36,13 @@ def hear(inputs, name, xy_yaw, received_s, speed=None, world_frame=False, stamp=
         inputs.set_velocity(name, velocity, stamp)
 
 
-def test_the_module_loads_neither_rclpy_nor_any_message_package():
-    code = ('import sys, legible_nav.nodes.tracks; '
-            'print([m for m in sys.modules if m.startswith("rclpy") or "_msgs" in m or '
-            '"_interfaces" in m])')
+# The ROS-free parts of the nodes, tested without ROS here and in test_simulator_setup.py and
+# test_viewer_settings.py.
+@pytest.mark.parametrize('module', ['tracks', 'simulator_setup', 'viewer_settings'])
+def test_the_ros_free_node_modules_load_neither_rclpy_nor_messages_nor_matplotlib(module):
+    code = (f'import sys, legible_nav.nodes.{module}; '
+            'print([m for m in sys.modules if m.startswith(("rclpy", "matplotlib")) or '
+            '"_msgs" in m or "_interfaces" in m])')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          check=True, cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.strip() == '[]', out.stdout

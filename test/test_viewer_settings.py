@@ -1,9 +1,5 @@
 """The viewer's settings, keyboard and shown area (nodes/viewer_settings.py), without ROS."""
 
-from pathlib import Path
-import subprocess
-import sys
-
 from legible_nav.nodes.viewer_settings import ViewerSettings
 import numpy as np
 import pytest
@@ -16,15 +12,6 @@ def settings(**changes) -> ViewerSettings:
               'exit_after_frames': False, 'view': [0.0, 0.0, 0.0, 0.0], 'agent_radius': 0.5,
               'speed_step': 0.1, 'turn_step': 0.2, 'max_speed': 1.5, 'max_turn': 1.0}
     return ViewerSettings(**{**values, **changes})
-
-
-def test_the_module_loads_neither_rclpy_nor_matplotlib():
-    code = ('import sys, legible_nav.nodes.viewer_settings; '
-            'print([m for m in sys.modules if m.startswith(("rclpy", "matplotlib")) or '
-            '"_msgs" in m])')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         check=True, cwd=Path(__file__).resolve().parents[1])
-    assert out.stdout.strip() == '[]', out.stdout
 
 
 def test_an_all_zero_view_means_fit_and_a_given_one_is_kept():
