@@ -182,7 +182,7 @@ class MessagePolicy:
         self.previous = {}
 
     def _unwrap(self, key, yaw):
-        self.previous[key] = conv.unwrap_yaw(yaw, self.previous.get(key))
+        self.previous[key] = planar.unwrap_yaw(yaw, self.previous.get(key))
         return self.previous[key]
 
     def plan(self, obs):

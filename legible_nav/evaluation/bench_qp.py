@@ -45,21 +45,14 @@ def observed_solves(after: SolveObserver) -> Iterator[None]:
     originals = {'solve': TrajectoryQP.solve, 'solve_blocks': TrajectoryQP.solve_blocks}
     first_block = {'solve': lambda result: result,
                    'solve_blocks': lambda result: result[2][0]}
-    depth = [0]
 
     def observed(name: str) -> Callable[..., Any]:
         original, solution = originals[name], first_block[name]
 
         def solve(self: TrajectoryQP, *args: Any, **kwargs: Any) -> Any:
-            depth[0] += 1
             tic = time.perf_counter()
-            try:
-                result = original(self, *args, **kwargs)
-                seconds = time.perf_counter() - tic
-            finally:
-                depth[0] -= 1
-            if not depth[0]:        # one solve, should one public method call the other
-                after(self, solution(result), seconds)
+            result = original(self, *args, **kwargs)
+            after(self, solution(result), time.perf_counter() - tic)
             return result
         return solve
 

@@ -30,7 +30,7 @@ import tempfile
 import time
 from typing import Any, Sequence
 
-from legible_nav.evaluation.metrics import timing_stats
+from legible_nav.evaluation.bench_timing import ms_stats
 from legible_nav.nodes.planner import PlannerNode
 from legible_nav.nodes.ros_domains import reserve_domain
 import numpy as np
@@ -43,10 +43,6 @@ from rclpy.parameter import Parameter
 # it runs the same code (the checkout's root when running from the source tree).
 IMPORT_ROOT = Path(__file__).resolve().parents[2]
 EPISODE_TIMEOUT_S = 60.0
-
-
-def _stats(values: list[float]) -> dict[str, float]:
-    return timing_stats(values, '{}_ms', float('nan'))
 
 
 class _Probe:
@@ -185,10 +181,10 @@ def _latency_summary(probe: _Probe, steps: int, rate_hz: float, episodes: int
     return {
         'steps': int(lat.size), 'episodes': episodes, 'rate_hz': rate_hz,
         'deadline_ms': period_ms,
-        'timer_to_cmd_vel': _stats(lat.tolist()),
+        'timer_to_cmd_vel': ms_stats(lat.tolist()),
         # the whole callback's CPU time (planning and every message it publishes): what the
         # latency would be without other processes on the cores
-        'callback_cpu': _stats(cpu_times[:steps]),
+        'callback_cpu': ms_stats(cpu_times[:steps]),
         'cpu_overruns': int(np.sum(np.asarray(cpu_times[:steps]) > period_ms)),
         'deadline_overruns': overruns,
         'overruns_per_1000_steps': 1000.0 * overruns / max(lat.size, 1),

@@ -84,9 +84,6 @@ def quaternion_to_yaw(q: Quaternion) -> float:
         raise InvalidMessage(str(err)) from None
 
 
-unwrap_yaw = planar.unwrap_yaw
-
-
 # ---------------------------------------------------------------- states
 
 def _check_state(state: np.ndarray, what: str) -> np.ndarray:
@@ -251,7 +248,7 @@ def path_to_xy_yaw(msg: Path) -> np.ndarray:
     prev = None
     for k, pose in enumerate(msg.poses):
         x, y, yaw = pose_to_xy_yaw(pose.pose, 'path pose')
-        yaw = unwrap_yaw(yaw, prev)
+        yaw = planar.unwrap_yaw(yaw, prev)
         prev = yaw
         out[k] = (x, y, yaw)
     return out

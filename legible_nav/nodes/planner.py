@@ -29,11 +29,12 @@ from legible_nav.core.datatypes import PlanResult
 from legible_nav.core.params import METHODS, PlannerParams
 from legible_nav.core.planner import Planner
 from legible_nav.core.safety import braking_control
-from legible_nav.evaluation.metrics import timing_stats
+from legible_nav.evaluation.metrics import PLANNER_STATUS_SUFFIX, timing_stats
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import quiet_after_shutdown, subscribe_goal, Throttle
-from legible_nav.nodes.ros_params import declare_planner_parameters, split_changes, updated
+from legible_nav.nodes.ros_params import (declare_planner_parameters, PlannerNodeParams,
+                                          split_changes, updated)
 from legible_nav.nodes.tracks import LatestInputs, Scene, TrackAgeing
 from legible_nav.sim.policies import make_robot_policy
 from legible_nav.sim.scenarios import load_scenario_file
@@ -94,7 +95,7 @@ class PlanningStats:
     def values(self, mode: str, reason: str, method: str) -> dict[str, Any]:
         """Return everything /diagnostics reports."""
         times = np.array(self.planning_ms) if self.planning_ms else None
-        spread = timing_stats(self.planning_ms, 'planning_ms_{}')
+        spread = timing_stats(times if times is not None else (), 'planning_ms_{}')
         values: dict[str, Any] = {
             'mode': mode, 'reason': reason, 'method': method,
             'plans': int(len(self.planning_ms)),
@@ -130,7 +131,8 @@ class PlannerNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self.throttle = Throttle()
-        self.method, core_params, self.settings = declare_planner_parameters(self)
+        self.method, core_params, settings = declare_planner_parameters(self)
+        self._use_settings(settings)
         self._configure(core_params)
         self.stats = PlanningStats()
         self._last_mode = WAITING
@@ -198,6 +200,12 @@ class PlannerNode(Node):
         """Make a new IBR Planner (its warm start dropped)."""
         self.policy = Planner(core_params, name='robot')
 
+    def _use_settings(self, settings: PlannerNodeParams) -> None:
+        """Take the node's own settings, and the track ageing that follows from them."""
+        self.settings = settings
+        self.ageing = TrackAgeing(settings.human_timeout, settings.human_drop_timeout,
+                                  settings.lockstep)
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """
         Validate a run-time parameter change and apply it, or refuse it with the reason.
@@ -214,7 +222,7 @@ class PlannerNode(Node):
         except ValueError as err:
             self.get_logger().warning(f'parameter change refused: {err}')
             return SetParametersResult(successful=False, reason=str(err))
-        self.settings = settings
+        self._use_settings(settings)
         if new_core is not None:
             self.core_params = new_core
             self.agent_radius = 0.5 * new_core.ego.collision_radius
@@ -364,9 +372,7 @@ class PlannerNode(Node):
     def _plan_and_publish(self, stamp_ns: int) -> Twist | TwistStamped:
         """Plan from the latest inputs and publish the command, the plans and the markers."""
         settings = self.settings
-        ageing = TrackAgeing(settings.human_timeout, settings.human_drop_timeout,
-                             settings.lockstep)
-        scene = self.inputs.observation(self._now_ns(), ageing, self.walls)
+        scene = self.inputs.observation(self._now_ns(), self.ageing, self.walls)
         self.stats.modelled, self.stats.peripheral = list(scene.modelled), list(scene.peripheral)
         result, v, omega, mode, reason = self._plan(scene)
         stamp = conv.ns_to_stamp(stamp_ns)
@@ -416,7 +422,7 @@ class PlannerNode(Node):
         level = DiagnosticStatus.OK if mode == PLANNING else DiagnosticStatus.WARN
         self.diag_pub.publish(conv.diagnostic_array(
             self.get_clock().now().to_msg(),
-            f'{self.get_fully_qualified_name()}: legible_nav planner',
+            f'{self.get_fully_qualified_name()}: {PLANNER_STATUS_SUFFIX}',
             level[0], f'{mode}: {self._last_reason}', values, hardware_id='robot'))
 
 
