@@ -1,9 +1,11 @@
 """
 Command line: ``python -m legible_nav <command>``.
 
-The heavy optional libraries (JAX for the HJ table, CVXPY for the reference planner,
-matplotlib for plots) are imported by the modules that use them only when they are used, so
-``--help`` and the commands that do not need them work without them installed.
+The heavy optional libraries (JAX for the HJ table, CVXPY for the reference planner) and
+matplotlib are imported by the modules that use them only when they are used, so ``--help``
+and the commands that do not need them work without them installed. A command whose module
+cannot be imported (e.g. ``bag`` without the ``ros`` extra's rosbags) is listed as
+unavailable.
 """
 
 from __future__ import annotations

@@ -358,3 +358,14 @@ def test_importing_the_package_loads_neither_ros_nor_plotting_nor_optional_solve
     location, loaded = done.stdout.splitlines()
     assert Path(location).resolve() == ROOT / PACKAGE / '__init__.py'
     assert loaded == '[]', f'import legible_nav loads {loaded}'
+
+
+def test_importing_a_light_submodule_does_not_load_the_planner():
+    # the public names load on first use, so a node or bag tool that needs only the planar
+    # helpers does not start with scipy and osqp
+    code = ('import sys\nimport legible_nav.core.planar\n'
+            'print(sorted({m.split(".")[0] for m in sys.modules} & {"scipy", "osqp"}))\n')
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get('PYTHONPATH')) if p)
+    done = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                          text=True, check=True, env=dict(os.environ, PYTHONPATH=path))
+    assert done.stdout.strip() == '[]', f'import legible_nav.core.planar loads {done.stdout}'

@@ -145,3 +145,15 @@ def test_budget_is_optional_and_a_negative_number_stands_for_none():
     assert none_for_negative(AgentCost, {'budget': -0.5, 'markup': -1.0}) == \
         {'budget': None, 'markup': -1.0}
     assert none_for_negative(AgentCost, {'budget': 0.0}) == {'budget': 0.0}
+
+
+def test_a_bound_that_is_another_fields_value_is_named_with_that_value():
+    with pytest.raises(ValueError, match=r'v_max = 11.0 is outside the allowed range '
+                                         r'\(0.0, 10.0\]'):
+        Limits(v_max=11.0)
+    with pytest.raises(ValueError, match=r'v_max = 0.5 is outside the allowed range '
+                                         r'\(1.0, 10.0\]'):
+        Limits(v_min=1.0, v_max=0.5)
+    with pytest.raises(ValueError, match=r'brake_radius = -1.0 is outside the allowed range '
+                                         r'\[0.0, 0.95\]'):
+        SafetyParams(brake_radius=-1.0)

@@ -1,1 +1,6 @@
-"""The planner core: types, parameters, dynamics, QPs, SCP, IBR, safety, the facade (no ROS)."""
+"""
+The planner core, ROS-free (numpy, scipy, osqp), in data-flow order.
+
+datatypes, params (the parameter schema), planar, dynamics, inconvenience, qp_layout, qp,
+osqp_session, prediction, conditioning, scp, deadline, ibr, safety, planner (the facade).
+"""

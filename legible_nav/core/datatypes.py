@@ -2,7 +2,8 @@
 The data every robot policy takes and returns (planner, baselines, simulated humans).
 
 States are ``[px, py, theta, v]`` (world frame, metres, radians, m/s); controls are
-``[omega, a]`` (rad/s, m/s^2). Arrays are float64 numpy arrays.
+``[omega, a]`` (rad/s, m/s^2). Arrays are float64 numpy arrays. ``SOLVED_STATUSES`` is the
+one list of OSQP statuses whose answer counts.
 """
 
 from __future__ import annotations

@@ -11,9 +11,9 @@ Python wrapper exposes it (``_CompiledSolver``), else through the wrapper.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
 import signal
+from typing import NamedTuple
 
 from legible_nav.core.datatypes import SOLVED_STATUSES
 from legible_nav.core.params import SolverSettings
@@ -35,8 +35,7 @@ OSQP_ALPHA = 1.4
 OSQP_RHO_INTERVAL = 25
 
 
-@dataclass(frozen=True)
-class OSQPAnswer:
+class OSQPAnswer(NamedTuple):
     """What one OSQP solve returned; ``x`` and ``y`` only when it solved to finite values."""
 
     status: str
@@ -124,7 +123,12 @@ class OSQPSession:
 
     def problem(self) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray,
                                np.ndarray]:
-        """Return copies of the QP OSQP holds: (P, q, A, l, u)."""
+        """
+        Return copies of the values loaded last: (P, q, A, l, u), for inspection.
+
+        q, l, u and A are read from the caller's arrays at this call, so ask right after the
+        solve they belong to.
+        """
         px, q, ax, lower, upper = (v.copy() for v in self._data)
         return self.p_pattern.matrix(px), q, self.a_pattern.matrix(ax), lower, upper
 

@@ -6,6 +6,10 @@ agents it interacts with (``other``), the IBR schedule and the OSQP settings. Th
 method presets (``ours``, ``oc``, ``vibr``) and the simulated humans' presets (``ibr``,
 ``oc``, ``less_cooperative``, ``unaware``) are both ``PlannerParams``: a simulated human is the
 same planner seen from the human's side.
+
+Each field's range, open ends and meaning are its ``Spec`` (``spec(...)`` in the field's
+metadata): the one parameter schema. ``check_fields`` validates from it, and the planner node
+derives its ROS parameter descriptors and run-time checks from it (``nodes/ros_params.py``).
 """
 
 from __future__ import annotations
@@ -59,8 +63,9 @@ class Spec:
     ROS parameter descriptors from the same specs. ``low``/``high`` None: no numeric range (a
     flag). A tuple-valued field checks each element against the range. ``optional``: None is
     allowed too and switches the term off; where only a number can be given (ROS parameters,
-    dotted overrides), a negative number stands for None. Bounds that depend on another field
-    (v_max > v_min) are explicit checks in ``__post_init__``, after the ranges.
+    dotted overrides), a negative number stands for None. ``low_field``/``high_field``: a bound
+    that is another field's value (v_max > v_min), checked in its place instead of the static
+    bound, which stays the widest range the field can take (what ROS advertises).
     """
 
     doc: str
@@ -69,6 +74,8 @@ class Spec:
     low_open: bool = False
     high_open: bool = False
     optional: bool = False
+    low_field: str | None = None
+    high_field: str | None = None
 
     @property
     def has_range(self) -> bool:
@@ -93,10 +100,10 @@ class Spec:
 
 
 def spec(low: float | None = None, high: float | None = None, *, doc: str,
-         low_open: bool = False, high_open: bool = False,
-         optional: bool = False) -> dict[str, Spec]:
+         low_open: bool = False, high_open: bool = False, optional: bool = False,
+         low_field: str | None = None, high_field: str | None = None) -> dict[str, Spec]:
     """Return a field's ``metadata`` holding its Spec (range, open ends, meaning)."""
-    return {SPEC: Spec(doc, low, high, low_open, high_open, optional)}
+    return {SPEC: Spec(doc, low, high, low_open, high_open, optional, low_field, high_field)}
 
 
 def field_spec(f: dataclasses.Field) -> Spec:
@@ -111,7 +118,11 @@ def check_fields(instance: Any) -> None:
     """Check every field of a dataclass instance that has a Spec with a range, in order."""
     for f in dataclasses.fields(instance):
         if SPEC in f.metadata:
-            f.metadata[SPEC].check(f.name, getattr(instance, f.name))
+            s = f.metadata[SPEC]
+            if s.low_field or s.high_field:
+                s = replace(s, low=getattr(instance, s.low_field) if s.low_field else s.low,
+                            high=getattr(instance, s.high_field) if s.high_field else s.high)
+            s.check(f.name, getattr(instance, f.name))
 
 
 def none_for_negative(cls: type, values: dict[str, Any]) -> dict[str, Any]:
@@ -132,11 +143,10 @@ class Limits:
         0.0, 20.0, low_open=True, doc='acceleration limit (m/s^2)'))
     v_min: float = field(default=0.0, metadata=spec(-5.0, 5.0, doc='lowest speed (m/s)'))
     v_max: float = field(default=1.5, metadata=spec(
-        -5.0, 10.0, low_open=True, doc='highest speed (m/s), > v_min'))
+        -5.0, 10.0, low_open=True, low_field='v_min', doc='highest speed (m/s), > v_min'))
 
     def __post_init__(self) -> None:
         check_fields(self)
-        check_range('v_max', self.v_max, self.v_min, 10.0, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -223,13 +233,13 @@ class SafetyParams:
         0.0, 1e7, low_open=True, doc="gamma_0 of the re-solve (vIBR's value)"))
     iterations: int = field(default=2, metadata=spec(1, 20, doc='SCP iterations of the re-solve'))
     brake_radius: float = field(default=0.5, metadata=spec(
-        0.0, 10.0, doc='still closer than this: brake if that helps (m), <= trigger_radius'))
+        0.0, 10.0, high_field='trigger_radius',
+        doc='still closer than this: brake if that helps (m), <= trigger_radius'))
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ValueError(f'parameter enabled = {self.enabled!r} must be true or false')
         check_fields(self)
-        check_range('brake_radius', self.brake_radius, 0.0, self.trigger_radius)
 
 
 @dataclass(frozen=True)

@@ -1,1 +1,1 @@
-"""Simulation: scenarios, simulated humans, robot policies by name, the episode world."""
+"""Simulation: scenarios, simulated humans, robot policies by name, the episode world, config."""

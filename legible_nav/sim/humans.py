@@ -4,7 +4,7 @@ Simulated humans for experiments (docs/algorithm.md §6).
 A planning human is the same IBR planner as the robot's, seen from the human's side with its
 own parameters (``params.human_preset``) and its own model of the robot; the robot never sees
 those. The constant-velocity human keeps its speed and heading. Control noise is added by the
-simulation (``simulation.World``), not here, so every model gets the same noise treatment.
+simulation (``world.World``), not here, so every model gets the same noise treatment.
 """
 
 from __future__ import annotations
