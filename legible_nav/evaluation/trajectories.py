@@ -31,10 +31,19 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
-def _finished_files(directory: Path) -> list[Path]:
-    """List the .npz files in ``directory`` (none if it is missing), sorted, no temporaries."""
-    files = sorted(directory.glob('*.npz')) if directory.exists() else []
+def _npz_files(directory: Path) -> list[Path]:
+    """List the .npz files in ``directory`` (none if it is missing), sorted."""
+    return sorted(directory.glob('*.npz')) if directory.exists() else []
+
+
+def _finished(files: list[Path]) -> list[Path]:
+    """Leave out the temporaries (a batch killed while writing)."""
     return [f for f in files if not f.name.endswith(TMP_SUFFIX)]
+
+
+def _finished_files(directory: Path) -> list[Path]:
+    """List the finished .npz files in ``directory``, sorted."""
+    return _finished(_npz_files(directory))
 
 
 def _group_of(data: dict[str, Any]) -> tuple[str, str, str, str]:
@@ -82,8 +91,8 @@ def merge_parts(out: Path) -> list[Path]:
     groups: dict[str, dict[tuple[int, int], dict[str, np.ndarray]]] = {}
     meta: dict[str, dict[str, str]] = {}
     # Every part is removed at the end, a leftover temporary of a killed batch too.
-    part_files = sorted(parts_dir.glob('*.npz')) if parts_dir.exists() else []
-    for f in _finished_files(parts_dir):
+    part_files = _npz_files(parts_dir)
+    for f in _finished(part_files):
         data = _read_npz(f)
         name = group_name(*_group_of(data))
         meta[name] = dict(zip(GROUP_FIELDS, _group_of(data)))
