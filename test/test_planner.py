@@ -10,6 +10,7 @@ import math
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import InvalidObservation
 from legible_nav.core.datatypes import Observation, Wall
+from legible_nav.core.ibr import IBRProblem
 from legible_nav.core.inconvenience import convenience
 from legible_nav.core.params import (AgentCost, human_preset, Limits, method_preset,
                                      SolverSettings, with_overrides)
@@ -199,12 +200,13 @@ def test_a_failed_side_by_side_solve_leaves_each_ideal_to_its_own_qp():
     humans = np.array([[4.0, 0.1, math.pi, 0.8]])
     human_goals = np.array([[-6.0, 0.0, math.pi]])
     no_walls, no_peripheral = np.zeros((0, 3)), np.zeros((0, N + 1, 2))
-    first = solver.solve(x0, goal, humans, human_goals, no_peripheral, no_walls, no_walls)
+    problem = IBRProblem(x0, goal, humans, human_goals, no_peripheral, no_walls, no_walls)
+    first = solver.solve(problem)
     # a bad linearisation of the human's part makes the QP of both refuse its data
     bad = solver.ideals._qps[(2, 0)]
     bad.q_trust = bad.q_trust.copy()
     bad.q_trust[1] = np.nan
-    second = solver.solve(x0, goal, humans, human_goals, no_peripheral, no_walls, no_walls)
+    second = solver.solve(problem)
     stats = [(s.agent, s.kind, s.status) for s in second.log.stats]
     assert stats[0] == ('robot,robot_model_0', 'ideal', 'non-finite problem data')
     assert stats[1:7] == [('robot', 'ideal', 'solved')] * 3 + \

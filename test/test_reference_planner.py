@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 from legible_nav.core.datatypes import Observation
+from legible_nav.core.ibr import IBRProblem
 from legible_nav.core.inconvenience import convenience
 from legible_nav.core.planner import Planner
 from legible_nav.evaluation.bench_problems import record_episode
@@ -60,7 +61,7 @@ def test_plans_agree_with_more_agents(obs):
 def test_reference_keeps_the_budget_exactly_as_a_quadratic_constraint(head_on_steps):
     planner = ReferencePlanner()
     inputs = _ibr_inputs(planner, head_on_steps[-1])
-    result = planner.ibr.solve(*inputs)
+    result = planner.ibr.solve(IBRProblem(*inputs))
     goal = inputs[1]
     g4 = np.array([goal[0], goal[1], goal[2], 0.0])
     value = convenience(result.ego.states, g4, planner.params.ego.inconvenience_weights)

@@ -88,15 +88,7 @@ class IBRSolver:
         if self.ideals is not None:
             self.ideals.reset()
 
-    def solve(self, x0: np.ndarray, goal: np.ndarray, other_states: np.ndarray,
-              other_goals: np.ndarray, peripheral: np.ndarray, ego_walls: np.ndarray,
-              other_walls: np.ndarray, deadline: Deadline | None = None) -> IBRResult:
-        """Run one IBR step on the arrays of an ``IBRProblem`` (see ``solve_problem``)."""
-        return self.solve_problem(IBRProblem(x0, goal, other_states, other_goals, peripheral,
-                                             ego_walls, other_walls), deadline)
-
-    def solve_problem(self, problem: IBRProblem, deadline: Deadline | None = None
-                      ) -> IBRResult:
+    def solve(self, problem: IBRProblem, deadline: Deadline | None = None) -> IBRResult:
         """
         Run one IBR step.
 

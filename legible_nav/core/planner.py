@@ -60,7 +60,7 @@ class Planner:
         problem = self._problem(frame.local())
         p = self.params
         self.deadline.start(start)
-        result = self.ibr.solve_problem(problem, self.deadline)
+        result = self.ibr.solve(problem, self.deadline)
         ibr_done = time.perf_counter()
         diag = self._diagnostics(result)
         ego = result.ego
