@@ -180,7 +180,7 @@ class TrajectoryQP:
                ) -> tuple[np.ndarray, np.ndarray, list[QPSolution]]:
         """Solve with block-axis data; ``lin_key`` is the caller's linearisation object."""
         lam = float(budget_multiplier) if self.shape.budget else 0.0
-        self._write_dynamics(lin_states, lin_controls)
+        position_steps = self._write_dynamics(lin_states, lin_controls)
         self._write_step0_bounds(x0)
         if self.M:                        # one block (checked in __init__)
             self._write_collision(lin_states[0], others)
@@ -195,18 +195,21 @@ class TrajectoryQP:
         # factorisation that fails every later solve. A sum is finite iff every entry is.
         if not math.isfinite(float(self._buffer.sum()) + lam):
             return _refused(self.layout, x0, 'non-finite problem data')
-        result = self._unpack(self._run_osqp(px, lam, lin_states, lin_key), x0)
+        result = self._unpack(self._run_osqp(px, lam, lin_states, lin_key), x0, position_steps)
         self._last_states = result[2][0].states if single else result[0]
         return result
 
     # --------------------------------------------------------- value writers
-    def _write_dynamics(self, lin_states: np.ndarray, lin_controls: np.ndarray) -> None:
+    def _write_dynamics(self, lin_states: np.ndarray, lin_controls: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
         """
         Write the position dynamics rows: their A coefficients and right-hand sides.
 
         Row p_{t+1} - p_t - (derivatives) . (x_t, u_t) = c_t, with the controls written as
         heading / speed differences (module docstring); at step 0, x_0 = xbar_0 is a
         constant, so p_0 and its heading and speed terms move to the right-hand side.
+        Return the derivatives and right-hand sides of the position steps (the exact plan's
+        rollout reads them).
         """
         n_steps = self.N
         lin_flat = lin_states[:, :-1].reshape(-1, 4)        # (B N, 4): a view for one block
@@ -221,7 +224,6 @@ class TrajectoryQP:
         # terms at the linearisation point
         lin4 = np.concatenate((lin_flat[:, 2:], ctl_flat), axis=1)
         rhs = mixed[:, 8] - (deriv * lin4).sum(axis=1)
-        self._lin = (deriv, rhs)         # for _exact_plan
         lo2, hi2 = self.lo2, self.hi2
         dyn_rows = rhs.view(float).reshape(self.B, 2 * n_steps)
         lo2[:, :2 * n_steps] = dyn_rows
@@ -232,6 +234,7 @@ class TrajectoryQP:
             first = rhs[k] + complex(px0, py0) - coef[k, 0] * th0 - coef[k, 1] * v0
             lo2[b, 0] = hi2[b, 0] = first.real
             lo2[b, 1] = hi2[b, 1] = first.imag
+        return deriv, rhs
 
     def _write_step0_bounds(self, x0: np.ndarray) -> None:
         """
@@ -352,7 +355,8 @@ class TrajectoryQP:
         self._last_lin = lin_key
         return self.session.solve()
 
-    def _unpack(self, answer: OSQPAnswer, x0: np.ndarray
+    def _unpack(self, answer: OSQPAnswer, x0: np.ndarray,
+                position_steps: tuple[np.ndarray, np.ndarray]
                 ) -> tuple[np.ndarray, np.ndarray, list[QPSolution]]:
         """Return the exact plan of OSQP's answer (a NaN plan if it failed) by block."""
         z = self._last_z = answer.x             # (None: never a warm start)
@@ -362,7 +366,7 @@ class TrajectoryQP:
         else:
             osqp_states = z.reshape(self.B, self.n1)[:, :4 * self.N].reshape(self.B, self.N, 4)
             speeds = slice(self.layout.rows.speed, self.layout.rows.collision)
-            states, controls = _exact_plan(x0, osqp_states, *self._lin, self.lo2[:, speeds],
+            states, controls = _exact_plan(x0, osqp_states, *position_steps, self.lo2[:, speeds],
                                            self.hi2[:, speeds], self.u_max, self.dt)
         budget_slack, dual = 0.0, 0.0
         if self.shape.budget:
