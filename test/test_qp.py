@@ -105,7 +105,8 @@ def test_follower_qp_matches_exact_qcqp(solver, offset, speed, factor):
     g4 = np.array([goal[0], goal[1], goal[2], 0.0])
     budget = factor * convenience(ideal.states, g4, opt.cost.inconvenience_weights)
     qp = opt._qp('follower', 1, 0, True)
-    sol = opt._solve_with_budget(qp, x0, goal, np.zeros((0, 3)), others, ideal, budget, None)
+    sol = opt._solve_with_budget(qp, x0, goal, np.zeros((0, 3)), others, ideal, budget, None,
+                                 opt.collision_radii(len(others), None))
     assert sol.status == 'solved'
     ref_states, ref_controls, ref_eps = exact_qcqp(opt.cost, x0, goal, ideal, others, budget,
                                                    solver)

@@ -1,8 +1,11 @@
 """
 The planner's input conditioning: checks that refuse an observation, and a well-scaled frame.
 
-- ``validate_observation`` refuses NaN/inf and, through ``magnitude_problem``, what no frame
-  can fix (goals, agents or speeds beyond the ranges below), naming the input.
+- ``validate_observation`` refuses NaN/inf (``check_finite``) and, through
+  ``magnitude_problem``, what no frame can fix (goals, agents or speeds beyond the ranges
+  below), naming the input.
+- ``leave_out_far_agents``: agents too far to meet the robot within the horizon take no part
+  in the plan (the planner leaves them out before the range check, so they are never fatal).
 - ``PlanningFrame``: the planner works in a frame centred on the robot with every heading
   wrapped to [-pi, pi), and maps its plans back. The problem is exactly invariant under
   translation and whole turns, but OSQP's tolerances are absolute: in map coordinates far
@@ -15,6 +18,7 @@ The planner's input conditioning: checks that refuse an observation, and a well-
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 
 from legible_nav.core import dynamics
@@ -35,6 +39,48 @@ MAX_SPEED = 50.0
 FAR_AGENT = 50.0
 
 
+@dataclass(frozen=True)
+class FarAgents:
+    """An observation without the agents too far to interact, and which those were."""
+
+    observation: Observation
+    kept_humans: np.ndarray           # indices into the original human_states
+    left_out: list[str]               # 'human_3', 'peripheral_0', 'obstacle_1', ...
+
+
+def leave_out_far_agents(obs: Observation, reach: float, horizon_s: float = 0.0,
+                         least_speed: float = 0.0) -> FarAgents:
+    """
+    Leave out the humans, peripheral agents and obstacles the robot cannot meet.
+
+    An agent is kept when it is within ``reach`` plus its possible travel in ``horizon_s``
+    (at its measured speed, or ``least_speed`` if more) of the robot; an obstacle within
+    ``reach`` plus its radius. Nothing is copied when nothing is left out.
+    """
+    origin = obs.robot_state[:2]
+
+    def near(states: np.ndarray) -> np.ndarray:
+        dist = np.hypot(*(states[:, :2] - origin).T) if len(states) else np.zeros(0)
+        speed = np.maximum(np.abs(states[:, 3]), least_speed) if len(states) else dist
+        return dist <= reach + speed * horizon_s
+
+    humans, peripheral = near(obs.human_states), near(obs.peripheral_states)
+    obstacle_dist = np.hypot(*(obs.obstacles[:, :2] - origin).T) if len(obs.obstacles) \
+        else np.zeros(0)
+    obstacles = obstacle_dist <= reach + obs.obstacles[:, 2]
+    if humans.all() and peripheral.all() and obstacles.all():
+        return FarAgents(obs, np.arange(len(obs.human_states)), [])
+    left_out = ([f'human_{i}' for i in np.flatnonzero(~humans)]
+                + [f'peripheral_{i}' for i in np.flatnonzero(~peripheral)]
+                + [f'obstacle_{i}' for i in np.flatnonzero(~obstacles)])
+    goals = obs.human_goals[humans] if obs.human_goals is not None else None
+    kept = Observation(robot_state=obs.robot_state, robot_goal=obs.robot_goal,
+                       human_states=obs.human_states[humans], human_goals=goals,
+                       peripheral_states=obs.peripheral_states[peripheral], walls=obs.walls,
+                       obstacles=obs.obstacles[obstacles])
+    return FarAgents(kept, np.flatnonzero(humans), left_out)
+
+
 def magnitude_problem(obs: Observation) -> str | None:
     """
     Say what is beyond the MAX_* ranges or MAX_SPEED in a finite observation.
@@ -44,7 +90,8 @@ def magnitude_problem(obs: Observation) -> str | None:
     origin = obs.robot_state[:2]
     points = [('robot_goal', obs.robot_goal[None, :2], MAX_GOAL_RANGE),
               ('human_states', obs.human_states[:, :2], MAX_AGENT_RANGE),
-              ('peripheral_states', obs.peripheral_states[:, :2], MAX_AGENT_RANGE)]
+              ('peripheral_states', obs.peripheral_states[:, :2], MAX_AGENT_RANGE),
+              ('obstacles', obs.obstacles[:, :2], MAX_AGENT_RANGE)]
     if obs.human_goals is not None:
         points.append(('human_goals', obs.human_goals[:, :2], MAX_AGENT_RANGE))
     for name, xy, limit in points:
@@ -105,8 +152,11 @@ class PlanningFrame:
         peripheral[:, :2] -= o
         peripheral[:, 2] = dynamics.wrap_angle(peripheral[:, 2])
         walls = tuple(_shifted_wall(w, o) for w in obs.walls)
+        obstacles = obs.obstacles.copy()
+        obstacles[:, :2] -= o
         return Observation(robot_state=robot, robot_goal=goal, human_states=humans,
-                           human_goals=goals, peripheral_states=peripheral, walls=walls)
+                           human_goals=goals, peripheral_states=peripheral, walls=walls,
+                           obstacles=obstacles)
 
     def restore(self, result: PlanResult) -> PlanResult:
         """Map result (from ``local()``) back to the caller's frame, in place; return it."""
@@ -151,9 +201,18 @@ class InvalidObservation(ValueError):
 
 
 def validate_observation(obs: Observation) -> None:
-    """Raise InvalidObservation naming the first non-finite input."""
+    """Raise InvalidObservation naming the first non-finite input, or one out of range."""
+    check_finite(obs)
+    problem = magnitude_problem(obs)
+    if problem:
+        raise InvalidObservation(problem)
+
+
+def check_finite(obs: Observation) -> None:
+    """Raise InvalidObservation naming the first non-finite input (or a negative radius)."""
     arrays = (('robot_state', obs.robot_state), ('robot_goal', obs.robot_goal),
-              ('human_states', obs.human_states), ('peripheral_states', obs.peripheral_states))
+              ('human_states', obs.human_states), ('peripheral_states', obs.peripheral_states),
+              ('obstacles', obs.obstacles))
     # One sum per array: finite sums (nearly always) mean finite entries; only otherwise is
     # each array searched (a sum can also overflow: then nothing is found and nothing raised).
     if not math.isfinite(sum(float(np.sum(value)) for _, value in arrays)):
@@ -166,6 +225,6 @@ def validate_observation(obs: Observation) -> None:
                                      f'{len(obs.human_states)} humans')
         if not np.all(np.isfinite(obs.human_goals)):
             raise InvalidObservation(f'human_goals is not finite: {obs.human_goals.tolist()}')
-    problem = magnitude_problem(obs)
-    if problem:
-        raise InvalidObservation(problem)
+    if len(obs.obstacles) and obs.obstacles[:, 2].min() < 0.0:
+        raise InvalidObservation(f'obstacle radii must be >= 0, got '
+                                 f'{obs.obstacles[:, 2].tolist()}')

@@ -53,6 +53,9 @@ class Observation:
     human_goals: np.ndarray | None = None    # (H, 2) or (H, 3); None: inferred (planner)
     peripheral_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     walls: tuple[Wall, ...] = ()
+    # (K, 3) static discs [x, y, radius]: something known to be there that is not tracked (a
+    # person whose track went bad); every agent keeps its own radius from each disc's edge
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def __post_init__(self) -> None:
         self.robot_state = np.asarray(self.robot_state, float).reshape(4)
@@ -67,6 +70,7 @@ class Observation:
                 goals.reshape(0, 2)
         self.peripheral_states = np.asarray(self.peripheral_states, float).reshape(-1, 4)
         self.walls = tuple(self.walls)
+        self.obstacles = np.asarray(self.obstacles, float).reshape(-1, 3)
 
 
 @dataclass
@@ -92,6 +96,8 @@ class PlanDiagnostics:
     max_slack: float = 0.0
     mode: str = 'planning'   # planning | fallback_shifted | fallback_brake | stopped
     safety: str = ''         # safety layer (safety.py): '' off | clear | replanned | brake | kept
+    guard: str = ''          # command guard (safety.py): '' off | clear | brake | stopped
+    left_out: list[str] = field(default_factory=list)   # agents too far to interact
     message: str = ''
 
     @property
@@ -110,6 +116,9 @@ class PlanResult:
     human_states: list[np.ndarray] = field(default_factory=list)   # predicted (N+1, 4) each
     diagnostics: PlanDiagnostics = field(default_factory=PlanDiagnostics)
     dt: float = 0.1
+    # the speed to command (m/s), when it is not row 0's speed plus one step of the
+    # acceleration: the planner plans from a measured speed brought within the limits
+    speed_command: float | None = None
 
     @property
     def omega(self) -> float:
@@ -123,6 +132,8 @@ class PlanResult:
 
     def unicycle_command(self) -> tuple[float, float]:
         """(v, omega) for a base: the speed reached after one step, and the yaw rate."""
+        if self.speed_command is not None:
+            return float(self.speed_command), float(self.control[0])
         v_next = float(self.robot_states[0, 3] + self.control[1] * self.dt)
         return v_next, float(self.control[0])
 

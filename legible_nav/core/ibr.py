@@ -24,6 +24,18 @@ from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
 import numpy as np
 
 
+# A budget below this (an ideal plan that costs nearly nothing: standing at the goal) pins
+# the agent to its ideal plan. c <= (1 + rho) c_ideal with c_ideal ~ 0 admits only the
+# ideal (c >= 0, least there), and the SQP on such a budget stalls: its row's gradient
+# vanishes at the ideal, and OSQP runs to its iteration limit on the rows that follow.
+PINNED_BUDGET = 1e-6
+
+
+def pinned_to_ideal(budget: float | None) -> bool:
+    """Tell whether a budget is so small that only the agent's ideal plan meets it."""
+    return budget is not None and budget < PINNED_BUDGET
+
+
 @dataclass(eq=False)
 class IBRProblem:
     """One MPC step's input to IBR: the ego, the agents it models, what everyone avoids."""
@@ -35,6 +47,23 @@ class IBRProblem:
     peripheral: np.ndarray       # (P, N+1, 2) predicted positions of peripheral agents
     ego_walls: np.ndarray        # (W, 3) half-plane rows for the ego
     other_walls: np.ndarray      # (W, 3) half-plane rows for the modelled agents
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))   # [x, y, radius]
+
+    def obstacle_positions(self, horizon: int) -> np.ndarray:
+        """Return the obstacles as (K, N+1, 2) positions: where they are, at every step."""
+        return np.repeat(self.obstacles[:, None, :2], horizon + 1, axis=1)
+
+    def radii(self, collision_radius: float, n_agents: int) -> np.ndarray | None:
+        """
+        Return the collision radii against n_agents agents, then the obstacles.
+
+        An agent of collision radius r (both agents' radii) keeps r / 2 from an obstacle's
+        edge. None without obstacles: the cost's radius for every agent.
+        """
+        if not len(self.obstacles):
+            return None
+        return np.concatenate([np.full(n_agents, collision_radius),
+                               collision_radius / 2 + self.obstacles[:, 2]])
 
 
 @dataclass
@@ -200,29 +229,36 @@ class IBRSolver:
         """
         p = self.params
         n_h = len(others)
-        peripheral = problem.peripheral
-        fixed = np.stack([o.states[:, :2] for o in others] + list(peripheral), 0) \
-            if (n_h or len(peripheral)) else np.zeros((0, p.horizon + 1, 2))
+        # everyone avoids the peripheral agents and the obstacles
+        avoided = list(problem.peripheral) + list(problem.obstacle_positions(p.horizon))
+        fixed = np.stack([o.states[:, :2] for o in others] + avoided, 0) \
+            if (n_h or avoided) else np.zeros((0, p.horizon + 1, 2))
         fixed = nearer_far_agents(fixed, ego.states[:, :2])     # well-scaled rows
+        n_agents = n_h + len(problem.peripheral)
         tic = time.perf_counter()
-        ego = self.ego_opt.solve_follower(problem.x0, problem.goal, problem.ego_walls, fixed,
-                                          ego, budgets[0], log)
+        if not pinned_to_ideal(budgets[0]):
+            ego = self.ego_opt.solve_follower(
+                problem.x0, problem.goal, problem.ego_walls, fixed, ego, budgets[0], log,
+                radii=problem.radii(p.ego.collision_radius, n_agents))
         deadline.ego_follower_s = time.perf_counter() - tic
         skipped = 0
         if not p.respond:
             return ego, skipped
         for i in range(n_h):
+            if pinned_to_ideal(budgets[i + 1]):
+                continue          # it keeps its ideal plan (it cannot answer)
             if i in guessed or not deadline.response_fits(i):
                 skipped += 1
                 continue
             tic = time.perf_counter()
             fixed_i = [ego.states[:, :2]] + [others[j].states[:, :2]
                                              for j in range(n_h) if j != i]
-            fixed_i = nearer_far_agents(np.stack(fixed_i + list(peripheral), 0),
+            fixed_i = nearer_far_agents(np.stack(fixed_i + avoided, 0),
                                         others[i].states[:, :2])
             others[i] = self.other_opts[i].solve_follower(
                 problem.other_states[i], problem.other_goals[i], problem.other_walls,
-                fixed_i, others[i], budgets[i + 1], log)
+                fixed_i, others[i], budgets[i + 1], log,
+                radii=problem.radii(p.other.collision_radius, n_agents))
             deadline.other_follower_s[i] = time.perf_counter() - tic
         return ego, skipped
 

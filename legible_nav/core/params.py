@@ -20,7 +20,8 @@ import math
 from typing import Any
 
 
-METHODS = ('ours', 'oc', 'vibr')
+# 'ours_safe': ours with the safety behaviour on, the planner node's default (robot_facing)
+METHODS = ('ours', 'oc', 'vibr', 'ours_safe')
 HUMAN_PLANNER_MODELS = ('ibr', 'oc', 'less_cooperative', 'unaware')
 
 #: Key of a field's ``Spec`` in its dataclass ``metadata``.
@@ -165,6 +166,12 @@ class AgentCost:
         0.0, 1e7, doc='gamma_0 on collision slack squared'))
     slack_discount: float = field(default=0.98, metadata=spec(
         0.0, 1.0, low_open=True, doc='gamma: slack at step t weighted gamma^t'))
+    slack_penalty: float = field(default=0.0, metadata=spec(
+        0.0, 1e7, doc='exact penalty per metre of collision slack, on top of gamma_0 '
+        '(0 = the paper: the squared slack only)'))
+    tangent_overlaps: bool = field(default=False, metadata=spec(
+        doc='a step linearised inside another agent\'s disc gets the tangent row beside '
+        'the disc (the side the plan leans to; right when it does not lean)'))
     budget: float | None = field(default=0.2, metadata=spec(
         0.0, 100.0, optional=True, doc='inconvenience budget rho; negative = off'))
     collision_radius: float = field(default=1.0, metadata=spec(
@@ -211,17 +218,20 @@ class SolverSettings:
 @dataclass(frozen=True)
 class SafetyParams:
     """
-    The safety layer beyond the paper (``safety.py``, docs/reliability.md); off by default.
+    The safety behaviour beyond the paper (``safety.py``, docs/reliability.md).
 
+    Off in the paper's presets, on for a robot (the node's defaults, config/planner.yaml).
     After IBR, the robot's plan is checked against a constant-velocity prediction of every
     interacting human (a human who does not cooperate); when it comes closer than
     ``trigger_radius`` within ``check_time``, the robot's follower problem is solved again
     against both the modelled plans and those predictions with collision radius ``radius``,
-    without the inconvenience budget.
+    without the inconvenience budget, with an exact penalty on the collision slack. Then
+    the command guard keeps ``stop_radius`` from everyone where they are now.
     """
 
     enabled: bool = field(default=False, metadata=spec(
-        doc='safety layer: re-plan against constant-velocity predictions'))
+        doc='the safety behaviour: re-plan against constant-velocity predictions, guard the '
+        'command'))
     trigger_radius: float = field(default=0.95, metadata=spec(
         0.0, 10.0, low_open=True, doc='a plan this close to a prediction is re-solved (m)'))
     radius: float = field(default=1.05, metadata=spec(
@@ -232,9 +242,13 @@ class SafetyParams:
     slack_weight: float = field(default=1000.0, metadata=spec(
         0.0, 1e7, low_open=True, doc="gamma_0 of the re-solve (vIBR's value)"))
     iterations: int = field(default=2, metadata=spec(1, 20, doc='SCP iterations of the re-solve'))
-    brake_radius: float = field(default=0.5, metadata=spec(
-        0.0, 10.0, high_field='trigger_radius',
-        doc='still closer than this: brake if that helps (m), <= trigger_radius'))
+    slack_penalty: float = field(default=1e4, metadata=spec(
+        0.0, 1e7, doc='exact penalty per metre of collision slack in the re-solve, so that '
+        'passing through a person never costs less than going round'))
+    stop_radius: float = field(default=0.8, metadata=spec(
+        0.0, 10.0, high_field='radius', doc='the command guard: the robot brakes rather '
+        'than come closer than this to a person where the person is (m, centre to centre), '
+        'and never closes in on one already closer; <= radius'))
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -275,8 +289,20 @@ class PlannerParams:
         check_fields(self)
 
 
+def robot_facing(params: PlannerParams) -> PlannerParams:
+    """Return params with the safety behaviour on: what the planner node runs by default."""
+    return replace(params, safety=replace(params.safety, enabled=True))
+
+
 def method_preset(name: str) -> PlannerParams:
-    """Return the robot planner of docs/algorithm.md §5: 'ours', 'oc' or 'vibr'."""
+    """
+    Return the robot planner of docs/algorithm.md §5: 'ours', 'oc' or 'vibr'.
+
+    These are the paper's, safety behaviour off; 'ours_safe' is 'ours' with it on
+    (``robot_facing``), as the planner node runs it.
+    """
+    if name == 'ours_safe':
+        return robot_facing(method_preset('ours'))
     if name == 'ours':
         ego = AgentCost()
         return PlannerParams(ego=ego, other=ego)

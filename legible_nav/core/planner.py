@@ -12,17 +12,46 @@ from __future__ import annotations
 import time
 
 from legible_nav.core import dynamics
-from legible_nav.core.conditioning import PlanningFrame, validate_observation
+from legible_nav.core.conditioning import (check_finite, FarAgents, leave_out_far_agents,
+                                           PlanningFrame, validate_observation)
 from legible_nav.core.datatypes import (Observation, PlanDiagnostics, PlanResult,
                                         SOLVED_STATUSES)
 from legible_nav.core.deadline import Deadline
 from legible_nav.core.ibr import IBRProblem, IBRResult, IBRSolver
-from legible_nav.core.params import method_preset, PlannerParams
-from legible_nav.core.prediction import constant_velocity_positions, inferred_goal
+from legible_nav.core.params import Limits, method_preset, PlannerParams
+from legible_nav.core.prediction import (constant_velocity_positions, constant_velocity_states,
+                                         inferred_goal)
 from legible_nav.core.qp import wall_rows
-from legible_nav.core.safety import braking_controls, SafetyLayer
+from legible_nav.core.safety import Bodies, braking_controls, CommandGuard, SafetyLayer
 from legible_nav.core.scp import goal_heading_near, Trajectory
 import numpy as np
+
+
+# Beyond the collision radius and both agents' travel over the horizon, this margin (m)
+# more before an agent is left out of the plan: it cannot come into reach in this step,
+# and the margin keeps it in for the next ones.
+INTERACTION_MARGIN = 5.0
+# A measured speed this far (m/s) or less outside the limits is round-off (of the QP's speed
+# bounds, or of a simulated human's noise), not worth a message.
+SPEED_TOLERANCE = 1e-3
+
+
+def interaction_reach(params: PlannerParams) -> tuple[float, float, float]:
+    """
+    Return (reach, horizon_s, least_speed) for ``leave_out_far_agents``.
+
+    An agent farther than reach + its speed (at least the speed limit) times the horizon
+    cannot come within any collision radius of the robot's plan within the horizon.
+    """
+    horizon_s = params.horizon * params.dt
+    radius = max(params.ego.collision_radius, params.safety.radius)
+    least_speed = max(abs(params.limits.v_max), abs(params.limits.v_min))
+    return radius + least_speed * horizon_s + INTERACTION_MARGIN, horizon_s, least_speed
+
+
+def speed_within_limits(speed: float, limits: Limits) -> float:
+    """Return the speed clipped to [v_min, v_max]."""
+    return min(max(speed, limits.v_min), limits.v_max)
 
 
 def _joined(message: str, more: str) -> str:
@@ -37,7 +66,9 @@ class Planner:
         self.params = params if params is not None else method_preset('ours')
         self.name = name
         self.ibr = IBRSolver(self.params, name)
-        self.safety = SafetyLayer(self.params, name) if self.params.safety.enabled else None
+        enabled = self.params.safety.enabled
+        self.safety = SafetyLayer(self.params, name) if enabled else None
+        self.guard = CommandGuard(self.params) if enabled else None
         self.deadline = Deadline(self.params.max_planning_ms)
         self._previous: PlanResult | None = None
         self._shift = 0
@@ -54,29 +85,50 @@ class Planner:
     def plan(self, obs: Observation) -> PlanResult:
         """Plan one MPC step. Raises InvalidObservation on non-finite input."""
         start = time.perf_counter()
-        validate_observation(obs)
-        # Robot-centred, wrapped headings: the same problem, well scaled (conditioning.py).
-        frame = PlanningFrame(obs)
-        problem = self._problem(frame.local())
+        check_finite(obs)
         p = self.params
+        far = leave_out_far_agents(obs, *interaction_reach(p))
+        world = far.observation
+        validate_observation(world)
+        # Robot-centred, wrapped headings: the same problem, well scaled (conditioning.py).
+        frame = PlanningFrame(world)
+        problem = self._problem(frame.local())
+        notes = []
+        speed = float(problem.x0[3])
+        if not p.limits.v_min - SPEED_TOLERANCE <= speed <= p.limits.v_max + SPEED_TOLERANCE:
+            # The QP's speed bounds follow such a speed back within the limits at the
+            # acceleration limit; the command is within them at once (below).
+            notes.append(f'measured speed {speed:.3g} m/s is outside the limits '
+                         f'[{p.limits.v_min:g}, {p.limits.v_max:g}]: the command is within '
+                         f'them')
         self.deadline.start(start)
         result = self.ibr.solve(problem, self.deadline)
         ibr_done = time.perf_counter()
         diag = self._diagnostics(result)
+        diag.left_out = far.left_out
         ego = result.ego
+        human_plans = [o.states for o in result.others]
         if self.safety is not None and ego.ok:
-            ego, report = self.safety.apply(problem.x0, problem.goal, ego, problem.other_states,
-                                            [o.states for o in result.others],
-                                            problem.peripheral, problem.ego_walls, result.log)
+            ego, report = self.safety.apply(problem, ego, human_plans, result.log)
             diag.safety = report.action
             if report.action != 'clear':
-                diag.message = _joined(diag.message, report.message())
+                notes.append(report.message())
             diag.osqp_ms = sum(s.solve_ms for s in diag.qp_stats)
         if ego.ok and np.all(np.isfinite(ego.controls)):
-            out = self._planned(ego, diag, [o.states for o in result.others])
+            out = self._planned(ego, diag, human_plans)
         else:
-            out = self._fallback(problem.x0, diag, [o.states for o in result.others])
+            out = self._fallback(problem.x0, diag, human_plans)
+        if self.guard is not None:
+            self._guard(problem, out, notes)
+        out.speed_command = speed_within_limits(speed + float(out.control[1]) * p.dt,
+                                                p.limits)
+        for note in notes:
+            diag.message = _joined(diag.message, note)
+        if far.left_out:
+            diag.message = _joined(diag.message, f'left out, too far to interact: '
+                                                 f'{", ".join(far.left_out)}')
         frame.restore(out)
+        out.human_states = self._all_humans(obs, far, out.human_states)
         end = time.perf_counter()
         diag.planning_ms = 1e3 * (end - start)
         self.deadline.after_ibr_s = end - ibr_done
@@ -84,6 +136,36 @@ class Planner:
             diag.message = _joined(diag.message, f'over the {p.max_planning_ms:g} ms deadline: '
                                                  f'{diag.planning_ms:.1f} ms')
         return out
+
+    def _guard(self, problem: IBRProblem, out: PlanResult, notes: list[str]) -> None:
+        """Let the command guard check the plan; take its braking plan when it brakes."""
+        p = self.params
+        n_h, n_p = len(problem.other_states), len(problem.peripheral)
+        bodies = Bodies.of(
+            [f'human_{i}' for i in range(n_h)] + [f'peripheral_{i}' for i in range(n_p)]
+            + [f'obstacle_{i}' for i in range(len(problem.obstacles))],
+            np.concatenate([problem.other_states[:, :2], problem.peripheral[:, 0],
+                            problem.obstacles[:, :2]]),
+            np.concatenate([np.zeros(n_h + n_p),
+                            problem.obstacles[:, 2] - p.ego.collision_radius / 2]))
+        plan = Trajectory(out.robot_states, out.robot_controls)
+        chosen, report = self.guard.check(problem.x0, plan, bodies)
+        out.diagnostics.guard = report.action
+        if report.action != 'clear':
+            out.robot_states, out.robot_controls = chosen.states, chosen.controls
+            out.control = chosen.controls[0].copy()
+            notes.append(report.message())
+
+    def _all_humans(self, obs: Observation, far: FarAgents,
+                    planned: list[np.ndarray]) -> list[np.ndarray]:
+        """Return one (N+1, 4) path per human of obs: IBR's, or constant velocity if left out."""
+        if len(far.kept_humans) == len(obs.human_states):
+            return planned
+        p = self.params
+        paths = list(constant_velocity_states(obs.human_states, p.horizon, p.dt))
+        for i, path in zip(far.kept_humans, planned):
+            paths[i] = path
+        return paths
 
     def _problem(self, obs: Observation) -> IBRProblem:
         """Return IBR's input from an observation in the planning frame."""
@@ -99,7 +181,8 @@ class Planner:
         peripheral = constant_velocity_positions(obs.peripheral_states, p.horizon, p.dt)
         ego_walls = wall_rows(obs.walls, p.ego.collision_radius / 2)
         other_walls = wall_rows(obs.walls, p.other.collision_radius / 2)
-        return IBRProblem(x0, goal, humans, human_goals, peripheral, ego_walls, other_walls)
+        return IBRProblem(x0, goal, humans, human_goals, peripheral, ego_walls, other_walls,
+                          obs.obstacles.copy())
 
     def _diagnostics(self, result: IBRResult) -> PlanDiagnostics:
         """Return what IBR did: its solves, rounds, inconvenience, and what the deadline left."""

@@ -77,7 +77,8 @@ class TrajectoryQP:
         self.shape, self.costs, self.cost = shape, costs, costs[0]
         self.limits, self.dt = limits, dt
         self.N, self.M, self.W, self.B = shape.horizon, shape.n_others, shape.n_walls, shape.blocks
-        self.layout = layout = QPLayout.of(shape, self.cost.slack_weight)
+        self.layout = layout = QPLayout.of(shape, self.cost.slack_weight,
+                                               self.cost.slack_penalty)
         self.n1, self.m1 = layout.variables.count, layout.rows.count    # one block
         self.n, self.m = self.B * self.n1, self.B * self.m1
         self.a_pattern = CSCPattern.stacked(constraint_entries(layout), (self.m1, self.n1),
@@ -85,7 +86,8 @@ class TrajectoryQP:
         self.p_pattern = CSCPattern.stacked(cost_entries(layout), (self.n1, self.n1), self.B)
         self.positions = ValuePositions.of(layout, self.a_pattern)
         self._build_cost_values(wall_slack_weight)
-        lo, hi, q, self.u_step = _constant_bounds(layout, limits, dt, wall_slack_weight)
+        lo, hi, q, self.u_step = _constant_bounds(layout, limits, dt, wall_slack_weight,
+                                                     self.cost.slack_penalty)
         a_values = constant_constraint_values(self.a_pattern.entries)[self.a_pattern.perm]
         # q, l, u and the A values live in one buffer, so one sum checks them all for
         # NaN/inf before they reach OSQP (with every bound at most +-OSQP_INF, the sum of
@@ -136,7 +138,8 @@ class TrajectoryQP:
     def solve(self, x0: np.ndarray, goal: np.ndarray, lin_states: np.ndarray,
               lin_controls: np.ndarray, others: np.ndarray, walls: np.ndarray,
               budget: float | None = None, budget_lin: np.ndarray | None = None,
-              budget_multiplier: float = 0.0, soft_budget: bool = False) -> QPSolution:
+              budget_multiplier: float = 0.0, soft_budget: bool = False,
+              radii: np.ndarray | None = None) -> QPSolution:
         """
         Solve the QP (of one block) linearised about (lin_states, lin_controls).
 
@@ -146,7 +149,8 @@ class TrajectoryQP:
         the convenience c; budget_lin (N+1, 4): the states the budget row is linearised at;
         budget_multiplier: the current estimate of its Lagrange multiplier (SQP Hessian term).
         soft_budget: let the budget slack (exact penalty BUDGET_SLACK_PENALTY) take up a
-        budget that cannot be met; else the budget row is a hard constraint.
+        budget that cannot be met; else the budget row is a hard constraint. radii (M,): the
+        collision radius against each other agent (None: the cost's for all).
 
         The returned plan satisfies the linearised dynamics and the control box exactly (to
         rounding), whatever OSQP's tolerance: its controls are OSQP's, clipped to the box (and
@@ -156,7 +160,7 @@ class TrajectoryQP:
             raise ValueError(f'a QP of {self.B} blocks is solved by solve_blocks')
         return self._solve(x0[None], goal[None], lin_states[None], lin_controls[None], others,
                            walls[None], budget, budget_lin, budget_multiplier, soft_budget,
-                           lin_states, True)[2][0]
+                           lin_states, True, radii)[2][0]
 
     def solve_blocks(self, x0: np.ndarray, goal: np.ndarray, lin_states: np.ndarray,
                      lin_controls: np.ndarray, walls: np.ndarray
@@ -176,14 +180,15 @@ class TrajectoryQP:
     def _solve(self, x0: np.ndarray, goal: np.ndarray, lin_states: np.ndarray,
                lin_controls: np.ndarray, others: np.ndarray, walls: np.ndarray,
                budget: float | None, budget_lin: np.ndarray | None, budget_multiplier: float,
-               soft_budget: bool, lin_key: np.ndarray, single: bool
+               soft_budget: bool, lin_key: np.ndarray, single: bool,
+               radii: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, list[QPSolution]]:
         """Solve with block-axis data; ``lin_key`` is the caller's linearisation object."""
         lam = float(budget_multiplier) if self.shape.budget else 0.0
         position_steps = self._write_dynamics(lin_states, lin_controls)
         self._write_step0_bounds(x0)
         if self.M:                        # one block (checked in __init__)
-            self._write_collision(lin_states[0], others)
+            self._write_collision(lin_states[0], others, radii)
         if self.W:
             self._write_walls(walls)
         self._write_linear_cost(goal, lin_states, lin_controls)
@@ -258,9 +263,10 @@ class TrajectoryQP:
         hi2[:, rows.speed:rows.collision] = np.maximum(lim.v_max, v0[:, None] - self.reach)
         self._bounds_x0 = x0_th_v
 
-    def _write_collision(self, lin_states: np.ndarray, others: np.ndarray) -> None:
+    def _write_collision(self, lin_states: np.ndarray, others: np.ndarray,
+                         radii: np.ndarray | None) -> None:
         """Write the collision rows (one block) linearised at lin_states (N+1, 4)."""
-        r2 = self.cost.collision_radius ** 2
+        r2 = self.cost.collision_radius ** 2 if radii is None else (radii * radii)[:, None]
         oth = others[:, 1:, :]
         diff = lin_states[None, 1:, :2] - oth               # (M, N, 2)
         dist2 = np.einsum('mtk,mtk->mt', diff, diff)
@@ -271,6 +277,8 @@ class TrajectoryQP:
             left = np.stack([-np.sin(th1), np.cos(th1)], -1) * 1e-3
             diff = np.where(close[..., None], left[None], diff)
             dist2 = np.einsum('mtk,mtk->mt', diff, diff)
+        if self.cost.tangent_overlaps:
+            diff, dist2 = _tangent_overlaps(diff, dist2, lin_states[1:, 2], r2)
         # Row (m, t): 2 d . p + eps >= g linearised at p_bar = o + d, i.e.
         # r^2 - |d|^2 + 2 d . p_bar = r^2 + |d|^2 + 2 d . o. Each row is divided by
         # max(1, 2 |d|) (an exact rescaling): OSQP equilibrates only at set-up, and rows
@@ -482,7 +490,8 @@ def _cost_values(layout: QPLayout, entries: Entries, c: AgentCost, dt: float,
     return p_base, -curv[0]
 
 
-def _constant_bounds(layout: QPLayout, limits: Limits, dt: float, wall_slack_weight: float
+def _constant_bounds(layout: QPLayout, limits: Limits, dt: float, wall_slack_weight: float,
+                     collision_slack_penalty: float = 0.0
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     Return one block's l, u and q that never change, and dt [omega, a]_max.
@@ -501,11 +510,46 @@ def _constant_bounds(layout: QPLayout, limits: Limits, dt: float, wall_slack_wei
     if shape.budget:
         lo[rows.budget + 1] = 0.0
     q = np.zeros(var.count)
+    if shape.n_others and collision_slack_penalty > 0.0:
+        q[var.collision_slack:var.wall_slack] = collision_slack_penalty
     if shape.n_walls:
         q[var.wall_slack:var.budget_slack] = wall_slack_weight
     if shape.budget:
         q[var.budget_slack] = BUDGET_SLACK_PENALTY
     return lo, hi, q, u_step
+
+
+# Overlapping steps this far (m) or less to one side of another agent's centre, on average,
+# do not lean to either side: a person straight ahead, or a hair off, is passed on the right
+# whichever way the robot's heading wavers.
+NO_LEAN = 0.1
+
+
+def _tangent_overlaps(diff: np.ndarray, dist2: np.ndarray, headings: np.ndarray,
+                      r2: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Move the linearisation points inside another agent's disc to the disc's side.
+
+    A plan straight through an agent is linearised at points ahead of and behind its centre:
+    their rows ask to stop short and to be beyond it at once, which only slack meets, and
+    the lateral way round is not in any row. Each such step instead gets the tangent row
+    of the disc on one side, perpendicular to the agent's heading: the side its overlapping
+    steps lean to on average, or the right when they do not lean (keep right). A tangent
+    half-plane lies outside the disc, so the row is conservative. diff (M, N, 2) = p_bar -
+    p_other, dist2 (M, N), headings (N,) of the linearisation, r2 the squared radius (or
+    (M, 1), one per agent); returns the new (diff, dist2).
+    """
+    inside = dist2 < r2
+    if not inside.any():
+        return diff, dist2
+    left = np.stack([-np.sin(headings), np.cos(headings)], -1)        # (N, 2)
+    lateral = np.einsum('mtk,tk->mt', diff, left)
+    lean = np.where(inside, lateral, 0.0).sum(axis=1) / np.maximum(inside.sum(axis=1), 1)
+    side = np.where(lean > NO_LEAN, 1.0, -1.0)                        # (M,)
+    radius = np.broadcast_to(np.sqrt(r2), dist2.shape)
+    tangent = (side[:, None] * radius)[..., None] * left[None]
+    diff = np.where(inside[..., None], tangent, diff)
+    return diff, np.where(inside, radius * radius, dist2)
 
 
 def wall_rows(walls, agent_radius: float) -> np.ndarray:

@@ -68,19 +68,21 @@ class QPLayout:
     variables: Variables
     rows: Rows
     # eps >= 0 rows: redundant when eps has only its quadratic cost (the optimum of
-    # min w eps^2 s.t. eps >= -g is max(0, -g) anyway), so left out; kept when w = 0.
+    # min w eps^2 s.t. eps >= -g is max(0, -g) anyway), so left out; kept when w = 0 or
+    # when eps has a linear (exact-penalty) cost, which a negative eps would lower.
     collision_slack_rows: bool
 
     @classmethod
-    def of(cls, shape: QPShape, collision_slack_weight: float) -> QPLayout:
-        """Lay out one block of ``shape`` for a collision slack of that weight."""
+    def of(cls, shape: QPShape, collision_slack_weight: float,
+           collision_slack_penalty: float = 0.0) -> QPLayout:
+        """Lay out one block of ``shape`` for a collision slack of that weight and penalty."""
         n_steps, m_oth, w_walls = shape.horizon, shape.n_others, shape.n_walls
         collision_slack = 4 * n_steps
         wall_slack = collision_slack + m_oth * n_steps
         budget_slack = wall_slack + w_walls * n_steps
         variables = Variables(0, collision_slack, wall_slack, budget_slack,
                               budget_slack + (1 if shape.budget else 0))
-        slack_rows = collision_slack_weight <= 0.0
+        slack_rows = collision_slack_weight <= 0.0 or collision_slack_penalty > 0.0
         collision = 5 * n_steps
         eps_rows = collision + m_oth * n_steps
         wall = eps_rows + (m_oth * n_steps if slack_rows else 0)

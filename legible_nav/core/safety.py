@@ -19,25 +19,32 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 import math
+from typing import Sequence
 
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import nearer_far_agents
+from legible_nav.core.ibr import IBRProblem
 from legible_nav.core.params import PlannerParams
 from legible_nav.core.prediction import constant_velocity_positions
 from legible_nav.core.scp import AgentOptimizer, SolveLog, Trajectory
 import numpy as np
 
 
-def clearance(positions: np.ndarray, predictions: np.ndarray, steps: int) -> float:
+def clearance(positions: np.ndarray, predictions: np.ndarray, steps: int,
+              extra: np.ndarray | None = None) -> float:
     """
     Return the smallest distance between a plan and predictions over states 1..steps.
 
-    positions (N+1, 2), predictions (H, N+1, 2); inf without predictions.
+    positions (N+1, 2), predictions (H, N+1, 2); extra (H,) is taken off each one's
+    distance (an obstacle's radius beyond a person's); inf without predictions.
     """
     if not len(predictions):
         return math.inf
     d = positions[None, 1:steps + 1] - predictions[:, 1:steps + 1]
-    return float(np.min(np.hypot(d[..., 0], d[..., 1])))
+    dist = np.hypot(d[..., 0], d[..., 1])
+    if extra is not None:
+        dist = dist - extra[:, None]
+    return float(np.min(dist))
 
 
 def braking_controls(x0: np.ndarray, params: PlannerParams,
@@ -89,8 +96,12 @@ class SafetyLayer:
     def __init__(self, params: PlannerParams, name: str = 'robot') -> None:
         self.params = params
         s = params.safety
+        # The re-solve: no budget, a stiffer slack with an exact penalty (passing through
+        # never pays), and rows beside a person the plan runs through (tangent_overlaps):
+        # linearised at a plan straight through a person, the paper's rows hold no way round.
         cost = replace(params.ego, budget=None, slack_weight=s.slack_weight,
-                       collision_radius=s.radius, follower_iterations=s.iterations)
+                       collision_radius=s.radius, follower_iterations=s.iterations,
+                       slack_penalty=s.slack_penalty, tangent_overlaps=True)
         self.optimizer = AgentOptimizer(f'{name}_safety', cost, params.limits,
                                         params.horizon, params.dt, params.solver,
                                         params.wall_slack_weight)
@@ -102,32 +113,140 @@ class SafetyLayer:
         """Forget warm starts."""
         self.optimizer.reset()
 
-    def apply(self, x0: np.ndarray, goal: np.ndarray, plan: Trajectory,
-              human_states: np.ndarray, human_plans: list[np.ndarray],
-              peripheral: np.ndarray, walls: np.ndarray,
+    def apply(self, problem: IBRProblem, plan: Trajectory, human_plans: list[np.ndarray],
               log: SolveLog | None = None) -> tuple[Trajectory, SafetyReport]:
         """
         Return the plan to execute and what was done.
 
-        x0 (4,), goal (3,): the robot's state and goal; plan: its IBR plan; human_states
-        (H, 4): measured humans; human_plans: IBR's plans of them, (N+1, 4) each; peripheral
-        (P, N+1, 2) predicted positions; walls (W, 3) half-plane rows for the robot.
+        problem: IBR's input (the robot's state and goal, the measured humans, the
+        peripheral agents' predictions, the obstacles, the walls); plan: the robot's IBR
+        plan; human_plans: IBR's plans of the humans, (N+1, 4) each.
         """
         p, s = self.params, self.params.safety
-        predictions = constant_velocity_positions(human_states, p.horizon, p.dt)
-        before = clearance(plan.states[:, :2], predictions, self.steps)
+        predictions = constant_velocity_positions(problem.other_states, p.horizon, p.dt)
+        # what the plan must clear: the humans as they move now, the peripheral agents, and
+        # the obstacles (beyond their extra radius over a person's)
+        bodies = np.concatenate([predictions, problem.peripheral,
+                                 problem.obstacle_positions(p.horizon)])
+        extra = np.concatenate([np.zeros(len(predictions) + len(problem.peripheral)),
+                                problem.obstacles[:, 2] - p.ego.collision_radius / 2])
+        before = clearance(plan.states[:, :2], bodies, self.steps, extra)
         if before >= s.trigger_radius:
             return plan, SafetyReport('clear', before, before)
-        fixed = [h[:, :2] for h in human_plans] + list(predictions) + list(peripheral)
+        fixed = [h[:, :2] for h in human_plans] + list(bodies)
         fixed = nearer_far_agents(np.stack(fixed, 0), plan.states[:, :2])
-        safe = self.optimizer.solve_follower(x0, goal, walls, fixed, plan, None, log)
+        radii = np.concatenate([np.full(len(human_plans) + len(extra) - len(problem.obstacles),
+                                        s.radius),
+                                s.radius / 2 + problem.obstacles[:, 2]])
+        safe = self.optimizer.solve_follower(problem.x0, problem.goal, problem.ego_walls, fixed,
+                                             plan, None, log, radii=radii)
         chosen, action = plan, 'kept'
         if safe.ok and np.all(np.isfinite(safe.controls)) and np.all(np.isfinite(safe.states)):
             chosen, action = safe, 'replanned'
-        after = clearance(chosen.states[:, :2], predictions, self.steps)
-        if after < s.brake_radius:
-            braking = braking_along(chosen, x0, p)
-            braked = clearance(braking.states[:, :2], predictions, self.steps)
-            if braked > after:
-                chosen, action, after = braking, 'brake', braked
+        after = clearance(chosen.states[:, :2], bodies, self.steps, extra)
         return chosen, SafetyReport(action, before, after)
+
+
+# Distances (m) closer than the current one by less than this count as kept: the exact step
+# of a robot turning on the spot moves its centre by round-off.
+KEPT_DISTANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class Bodies:
+    """What the command guard keeps the robot away from: people and obstacles, as they are."""
+
+    xy: np.ndarray          # (K, 2) positions now
+    extra: np.ndarray       # (K,) radius beyond a person's (0 for a person)
+    names: tuple[str, ...]  # for the diagnostics
+
+    @staticmethod
+    def of(names: Sequence[str], xy: np.ndarray, extra: np.ndarray | None = None) -> 'Bodies':
+        """Return the bodies named ``names`` at xy (K, 2) with extra radii (default 0)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        extra = np.zeros(len(xy)) if extra is None else np.asarray(extra, float).reshape(-1)
+        return Bodies(xy, extra, tuple(names))
+
+    def __add__(self, other: 'Bodies') -> 'Bodies':
+        return Bodies(np.vstack([self.xy, other.xy]), np.concatenate([self.extra, other.extra]),
+                      self.names + other.names)
+
+
+@dataclass
+class GuardReport:
+    """What the command guard did in one step."""
+
+    action: str          # 'clear' | 'brake' | 'stopped' (braking cannot keep the distance)
+    body: str = ''       # the body that decided it
+    distance: float = math.inf    # m, centre to centre, now
+
+    def message(self) -> str:
+        """One line for PlanDiagnostics.message."""
+        if self.action == 'brake':
+            return (f'guard brake: continuing would bring the robot too close to {self.body} '
+                    f'({self.distance:.2f} m now)')
+        return (f'guard stopped: {self.body} is {self.distance:.2f} m away and closer than '
+                f'braking can keep it (passive safety: braking to rest)')
+
+
+class CommandGuard:
+    """
+    The last check on the robot's plan before its first control is applied.
+
+    A plan passes when, after its first step and then braking as hard as the limits allow
+    along its turn rates, the robot stays at least ``safety.stop_radius`` (beyond each
+    obstacle's extra radius) from every person and obstacle where they are now, and never
+    comes closer than it is now to one already inside that distance. Otherwise the robot
+    brakes at the limit now, turning as the plan does or as keeps the most distance; when
+    even that cannot keep the distance (a person closing in), it is braking to rest and the
+    report says so. See docs/reliability.md for the guarantee and its assumptions.
+    """
+
+    def __init__(self, params: PlannerParams) -> None:
+        self.params = params
+
+    def _braking_path(self, x0: np.ndarray, first: np.ndarray, omegas: np.ndarray
+                      ) -> np.ndarray:
+        """Positions (N+1, 2): control ``first`` for one step, then braking to rest."""
+        p = self.params
+        x1 = np.array(dynamics.step_scalar(x0, first, p.dt))
+        after = braking_controls(x1, p, np.append(omegas, 0.0))
+        states = dynamics.rollout(x1, after[:-1], p.dt)
+        return np.vstack([x0[None, :2], states[:, :2]])
+
+    def _margin(self, path: np.ndarray, bodies: Bodies, now: np.ndarray) -> np.ndarray:
+        """Per body: how far the path stays outside what it must keep (< 0: it does not)."""
+        gap = path[1:, None, :] - bodies.xy[None]
+        closest = np.hypot(gap[..., 0], gap[..., 1]).min(axis=0)
+        keep = np.minimum(self.params.safety.stop_radius + bodies.extra, now)
+        return closest - keep + KEPT_DISTANCE
+
+    def check(self, x0: np.ndarray, plan: Trajectory, bodies: Bodies
+              ) -> tuple[Trajectory, GuardReport]:
+        """Return the plan to execute (the plan, or braking) and what was done."""
+        if not len(bodies.xy):
+            return plan, GuardReport('clear')
+        p = self.params
+        lim = p.limits
+        offset = x0[:2] - bodies.xy
+        now = np.hypot(offset[:, 0], offset[:, 1])
+        omegas = np.clip(plan.controls[:, 0], -lim.omega_max, lim.omega_max)
+        margin = self._margin(self._braking_path(x0, plan.controls[0], omegas[1:]), bodies,
+                              now)
+        if margin.min() >= 0.0:
+            return plan, GuardReport('clear')
+        worst = int(np.argmin(margin))
+        decel = min(max(-float(x0[3]) / p.dt, -lim.accel_max), lim.accel_max)
+        best = None
+        for omega in (float(omegas[0]), 0.0, lim.omega_max, -lim.omega_max):
+            turn = np.full(p.horizon, omega)
+            first = np.array([omega, decel])
+            score = float(self._margin(self._braking_path(x0, first, turn[1:]), bodies,
+                                       now).min())
+            if best is None or score > best[0] + KEPT_DISTANCE:
+                best = (score, omega)
+        score, omega = best
+        braking = braking_along(Trajectory(plan.states, np.column_stack(
+            [np.full(p.horizon, omega), np.zeros(p.horizon)])), x0, p)
+        action = 'brake' if score >= 0.0 else 'stopped'
+        return braking, GuardReport(action, bodies.names[worst], float(now[worst]))

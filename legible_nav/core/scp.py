@@ -238,14 +238,20 @@ class SCPAgent:
 
     def solve_follower(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                        others: np.ndarray, init: Trajectory, budget: float | None,
-                       log: SolveLog | None = None, iterations: int | None = None
-                       ) -> Trajectory:
-        """Paper Problem 2 against the others' fixed plans ``others`` (M, N+1, 2)."""
+                       log: SolveLog | None = None, iterations: int | None = None,
+                       radii: np.ndarray | None = None) -> Trajectory:
+        """
+        Paper Problem 2 against the others' fixed plans ``others`` (M, N+1, 2).
+
+        radii (M,): the collision radius against each of them (None: the cost's, for all).
+        """
         if self.cost.slack_weight == 0.0:
             others = others[:0]    # free slack: the agent never avoids (unaware human)
+        radii = self.collision_radii(len(others), radii)
         current = init
         for _ in range(iterations or self.cost.follower_iterations):
-            nxt = self._follower_iteration(x0, goal, walls, others, current, budget, log)
+            nxt = self._follower_iteration(x0, goal, walls, others, current, budget, log,
+                                           radii)
             if nxt is None:
                 return Trajectory(current.states, current.controls, ok=False)
             current = nxt
@@ -255,9 +261,15 @@ class SCPAgent:
                          lin: Trajectory, log: SolveLog | None) -> Trajectory | None:
         raise NotImplementedError
 
+    def collision_radii(self, n_others: int, radii: np.ndarray | None) -> np.ndarray:
+        """Return (M,) collision radii: ``radii`` (its first M), or the cost's for each."""
+        if radii is None:
+            return np.full(n_others, self.cost.collision_radius)
+        return np.asarray(radii, float)[:n_others]
+
     def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                             others: np.ndarray, lin: Trajectory, budget: float | None,
-                            log: SolveLog | None) -> Trajectory | None:
+                            log: SolveLog | None, radii: np.ndarray) -> Trajectory | None:
         raise NotImplementedError
 
 
@@ -298,15 +310,16 @@ class AgentOptimizer(SCPAgent):
 
     def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                             others: np.ndarray, lin: Trajectory, budget: float | None,
-                            log: SolveLog | None) -> Trajectory | None:
-        sol = self._solve_screened(x0, goal, walls, others, lin, budget, log)
+                            log: SolveLog | None, radii: np.ndarray) -> Trajectory | None:
+        sol = self._solve_screened(x0, goal, walls, others, lin, budget, log, radii)
         if sol.status not in SOLVED_STATUSES:
             return None
         slack = max(_largest(sol.collision_slack), _largest(sol.wall_slack))
         return Trajectory(sol.states, sol.controls, max_slack=slack)
 
     def _solve_screened(self, x0, goal, walls, others, lin: Trajectory,
-                        budget: float | None, log: SolveLog | None) -> QPSolution:
+                        budget: float | None, log: SolveLog | None,
+                        radii: np.ndarray) -> QPSolution:
         """
         One follower SCP iteration, with far agents' collision rows screened out.
 
@@ -322,12 +335,13 @@ class AgentOptimizer(SCPAgent):
         n_all = len(others)
         if n_all < SCREEN_MIN_AGENTS:
             qp = self._qp('follower', n_all, len(walls), with_budget)
-            return self._solve_with_budget(qp, x0, goal, walls, others, lin, budget, log)
+            return self._solve_with_budget(qp, x0, goal, walls, others, lin, budget, log,
+                                           radii)
         own = lin.states[None, 1:, :2]
         diff = own - others[:, 1:, :]
         dist2 = np.einsum('mtk,mtk->mt', diff, diff)
         closest = dist2.min(axis=1)
-        reach = self.cost.collision_radius + SCREEN_DISTANCE
+        reach = radii + SCREEN_DISTANCE
         # The near agents, topped up with the next nearest to a size of SCREEN_SIZES: fewer
         # distinct QP shapes (each new one costs an OSQP set-up and a cold start); the
         # extra agents' rows are real constraints, so the answer is unchanged.
@@ -335,11 +349,12 @@ class AgentOptimizer(SCPAgent):
         size = next((k for k in SCREEN_SIZES if k >= n_near), n_all)
         near = np.zeros(n_all, bool)
         near[np.argsort(closest, kind='stable')[:min(size, n_all)]] = True
-        r2 = self.cost.collision_radius ** 2
+        r2 = radii * radii
         while True:
             sub = others[near]
             qp = self._qp('follower', len(sub), len(walls), with_budget)
-            sol = self._solve_with_budget(qp, x0, goal, walls, sub, lin, budget, log)
+            sol = self._solve_with_budget(qp, x0, goal, walls, sub, lin, budget, log,
+                                          radii[near])
             if sol.status not in SOLVED_STATUSES or near.all():
                 return sol
             # the left-out rows at the answer: |d|^2 + 2 d . (p - p_bar) - r^2 >= 0
@@ -347,7 +362,7 @@ class AgentOptimizer(SCPAgent):
             step = (sol.states[1:, :2] - lin.states[1:, :2])[None]
             d = diff[far]
             rows = dist2[far] + 2.0 * np.einsum('mtk,mtk->mt', d, np.broadcast_to(
-                step, d.shape)) - r2
+                step, d.shape)) - r2[far, None]
             violated = np.flatnonzero(far)[(rows < 0.0).any(axis=1)]
             if not len(violated):
                 return sol
@@ -373,10 +388,10 @@ class AgentOptimizer(SCPAgent):
 
     def _solve_with_budget(self, qp: TrajectoryQP, x0, goal, walls, others,
                            lin: Trajectory, budget: float | None,
-                           log: SolveLog | None) -> QPSolution:
+                           log: SolveLog | None, radii: np.ndarray) -> QPSolution:
         """One SCP iteration; with a budget, SQP on the budget until it holds exactly."""
         if budget is None:
-            sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls)
+            sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls, radii=radii)
             self._log(log, 'follower', sol)
             return sol
         s = self.settings
@@ -389,7 +404,8 @@ class AgentOptimizer(SCPAgent):
         soft = False
         for _ in range(s.budget_iterations):
             sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls, budget=budget,
-                           budget_lin=point, budget_multiplier=lam, soft_budget=soft)
+                           budget_lin=point, budget_multiplier=lam, soft_budget=soft,
+                           radii=radii)
             self._log(log, 'follower', sol)
             if sol.status not in SOLVED_STATUSES and not soft:
                 # A budget the linearised problem cannot meet: let its exact-penalty slack
@@ -397,7 +413,7 @@ class AgentOptimizer(SCPAgent):
                 soft = True
                 sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls,
                                budget=budget, budget_lin=point, budget_multiplier=lam,
-                               soft_budget=True)
+                               soft_budget=True, radii=radii)
                 self._log(log, 'follower', sol)
             if sol.status not in SOLVED_STATUSES:
                 self.budget_multiplier = 0.0

@@ -176,10 +176,11 @@ class _ReferenceProblem:
         return objective
 
     def solve(self, solver: str, x0: np.ndarray, goal: np.ndarray, lin: Trajectory,
-              others: np.ndarray, walls: np.ndarray, budget: float | None
+              others: np.ndarray, walls: np.ndarray, budget: float | None,
+              radii: np.ndarray | None = None
               ) -> tuple[str, np.ndarray, np.ndarray, float, float, int]:
         """
-        Set the Parameters for this linearisation and solve.
+        Set the Parameters for this linearisation and solve (radii (M,): per other agent).
 
         Returns (status, states, controls, max slack, solver ms, iterations).
         """
@@ -209,7 +210,8 @@ class _ReferenceProblem:
         p['v_lo'].value = np.minimum(lim.v_min, v0 + reach)
         p['v_hi'].value = np.maximum(lim.v_max, v0 - reach)
         if self.M:
-            r2 = self.cost.collision_radius ** 2
+            r2 = self.cost.collision_radius ** 2 if radii is None else \
+                (np.asarray(radii, float) ** 2)[:, None]
             oth = others[:, 1:, :]
             diff = states[None, 1:, :2] - oth
             close = np.hypot(diff[..., 0], diff[..., 1]) < 1e-6
@@ -252,6 +254,9 @@ class ReferenceAgentOptimizer(SCPAgent):
                  solver: str = DEFAULT_SOLVER) -> None:
         # (its budget_multiplier is interface parity: the QCQP needs no estimate; ECOS has
         # no warm start and compiled problems are kept, so reset forgets nothing else)
+        if cost.slack_penalty or cost.tangent_overlaps:
+            raise ValueError('the reference planner reproduces the paper\'s problems: no '
+                             'slack_penalty, no tangent_overlaps (the safety layer\'s)')
         super().__init__(name, cost, limits, horizon, dt, settings, wall_slack_weight)
         self.solver = solver
 
@@ -283,17 +288,17 @@ class ReferenceAgentOptimizer(SCPAgent):
 
     def _follower_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                             others: np.ndarray, lin: Trajectory, budget: float | None,
-                            log: SolveLog | None) -> Trajectory | None:
+                            log: SolveLog | None, radii: np.ndarray) -> Trajectory | None:
         """Paper Problem 2 (the budget exact) against the others' fixed plans."""
         prob = self.problem('follower', len(others), len(walls), budget is not None)
         status, states, controls, slack, ms, its = prob.solve(
-            self.solver, x0, goal, lin, others, walls, budget)
+            self.solver, x0, goal, lin, others, walls, budget, radii)
         self._log(log, 'follower', status, its, ms)
         if status not in _OK and budget is not None:
             # as the package: a budget the linearised problem cannot meet turns soft
             prob = self.problem('follower', len(others), len(walls), True, True)
             status, states, controls, slack, ms, its = prob.solve(
-                self.solver, x0, goal, lin, others, walls, budget)
+                self.solver, x0, goal, lin, others, walls, budget, radii)
             self._log(log, 'follower', status, its, ms)
         return Trajectory(states, controls, max_slack=slack) if status in _OK else None
 

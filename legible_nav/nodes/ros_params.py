@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from legible_nav.core.params import (check_fields, field_spec, method_preset, METHODS,
-                                     none_for_negative, PlannerParams, spec)
+                                     none_for_negative, PlannerParams, robot_facing, spec)
 from legible_nav.nodes.node_tools import declare
 from legible_nav.sim.policies import ROBOT_METHODS
 from rclpy.node import Node
@@ -169,7 +169,8 @@ def declare_planner_parameters(node: Node) -> tuple[str, PlannerParams, PlannerN
     """Declare ``method``, every core tunable and the node's own parameters; return them."""
     method = declare(node, 'method', 'ours', 'robot method preset', choices=ROBOT_METHODS,
                      read_only=True)
-    preset = method_preset(method if method in METHODS else 'ours')
+    # A robot runs with the safety behaviour on (safety.enabled: false turns it off).
+    preset = robot_facing(method_preset(method if method in METHODS else 'ours'))
     core = declare_fields(node, preset)
     return method, core, declare_fields(node, PlannerNodeParams())
 
