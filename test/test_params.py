@@ -63,7 +63,7 @@ def test_unknown_override_is_named_by_its_whole_quoted_dotted_key(key):
 PARAMS_CLASSES = (PlannerParams, AgentCost, Limits, SolverSettings, SafetyParams)
 # Fields whose bound depends on another field: the companion values that let each static
 # bound of the schema be reached.
-COMPANIONS = {'v_min': {'v_max': 10.0}, 'brake_radius': {'trigger_radius': 10.0}}
+COMPANIONS = {'v_min': {'v_max': 10.0}, 'stop_radius': {'radius': 10.0}}
 
 
 def bounded_fields():
@@ -136,8 +136,8 @@ def test_range_messages_name_the_parameter_with_open_and_closed_ends():
 def test_dependent_bounds_are_checked_after_the_ranges():
     with pytest.raises(ValueError, match=r'parameter v_max = 1.0 .* \(2.0, 10.0\]'):
         Limits(v_min=2.0, v_max=1.0)
-    with pytest.raises(ValueError, match=r'parameter brake_radius = 0.6 .* \[0.0, 0.5\]'):
-        SafetyParams(trigger_radius=0.5, brake_radius=0.6)
+    with pytest.raises(ValueError, match=r'parameter stop_radius = 0.6 .* \[0.0, 0.5\]'):
+        SafetyParams(radius=0.5, stop_radius=0.6)
 
 
 def test_budget_is_optional_and_a_negative_number_stands_for_none():
@@ -154,6 +154,6 @@ def test_a_bound_that_is_another_fields_value_is_named_with_that_value():
     with pytest.raises(ValueError, match=r'v_max = 0.5 is outside the allowed range '
                                          r'\(1.0, 10.0\]'):
         Limits(v_min=1.0, v_max=0.5)
-    with pytest.raises(ValueError, match=r'brake_radius = -1.0 is outside the allowed range '
-                                         r'\[0.0, 0.95\]'):
-        SafetyParams(brake_radius=-1.0)
+    with pytest.raises(ValueError, match=r'stop_radius = -1.0 is outside the allowed range '
+                                         r'\[0.0, 1.05\]'):
+        SafetyParams(stop_radius=-1.0)

@@ -175,8 +175,21 @@ def test_consecutive_steps_with_warm_starts_stay_within_the_limits(obs, planner,
 
 
 @examples(default=40, stress=600)
-@given(obs=scenes(max_humans=2),
-       field=st.sampled_from(['robot_goal', 'human_states', 'speed']),
+@given(obs=scenes(max_humans=2), factor=st.floats(1.01, 1e6, **finite))
+def test_an_agent_beyond_the_accepted_range_is_left_out_not_refused(obs, factor):
+    """A person hundreds of metres away cannot interact: planned without, and said so."""
+    x0 = obs.robot_state
+    far = [x0[0], x0[1] - MAX_AGENT_RANGE * factor, 0.0, 1.0]
+    humans = np.vstack([obs.human_states, [far]])
+    result = Planner().plan(Observation(robot_state=x0, robot_goal=obs.robot_goal,
+                                        human_states=humans))
+    assert f'human_{len(humans) - 1}' in result.diagnostics.left_out
+    assert len(result.human_states) == len(humans)
+    assert np.all(np.isfinite(result.control))
+
+
+@examples(default=40, stress=600)
+@given(obs=scenes(max_humans=2), field=st.sampled_from(['robot_goal', 'speed']),
        factor=st.floats(1.01, 1e6, **finite))
 def test_absurd_but_finite_input_is_refused_with_its_name(obs, field, factor):
     """Beyond the accepted range: a clear InvalidObservation naming the input, no solve."""
@@ -185,10 +198,6 @@ def test_absurd_but_finite_input_is_refused_with_its_name(obs, field, factor):
         goal = x0[:2] + np.array([MAX_GOAL_RANGE * factor, 0.0])
         obs = Observation(robot_state=x0, robot_goal=goal, human_states=obs.human_states)
         name = 'robot_goal'
-    elif field == 'human_states':
-        human = [x0[0], x0[1] - MAX_AGENT_RANGE * factor, 0.0, 1.0]
-        obs = Observation(robot_state=x0, robot_goal=obs.robot_goal, human_states=[human])
-        name = 'human_states'
     else:
         fast = x0.copy()
         fast[3] = -MAX_SPEED * factor if factor > 10 else MAX_SPEED * factor

@@ -1,21 +1,25 @@
 """
-The safety layer beyond the paper (legible_nav/core/safety.py).
+The safety behaviour beyond the paper (legible_nav/core/safety.py, core/planner.py).
 
-Off by default; re-solves the robot's plan when it comes too close to a constant-velocity
-human; keeps >= 0.9 m from the unaware human (who never avoids) on the hardest head-on runs;
-leaves the episodes against the cooperative human untouched.
+Off in the paper's presets, on in ``ours_safe`` and the planner node. The re-solve goes round
+a person the IBR plan runs through (rows beside the person, an exact penalty on the slack);
+the command guard never lets the robot close in on a person within ``stop_radius`` and
+brakes before it would; far agents are left out; commands stay within the limits.
 """
 
+from dataclasses import replace
 import math
 
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import nearer_far_agents
 from legible_nav.core.datatypes import Observation
-from legible_nav.core.params import method_preset, SafetyParams, with_overrides
+from legible_nav.core.ibr import IBRProblem
+from legible_nav.core.params import method_preset, robot_facing, SafetyParams, with_overrides
 from legible_nav.core.planner import Planner
 from legible_nav.core.prediction import constant_velocity_positions
-from legible_nav.core.safety import braking_controls, clearance, SafetyLayer
-from legible_nav.core.scp import Trajectory
+from legible_nav.core.safety import (Bodies, braking_controls, clearance, CommandGuard,
+                                     SafetyLayer)
+from legible_nav.core.scp import AgentOptimizer, Trajectory
 from legible_nav.evaluation.metrics import episode_metrics
 from legible_nav.sim.policies import make_robot_policy
 from legible_nav.sim.scenarios import head_on
@@ -28,6 +32,8 @@ N, DT = 25, 0.1
 # The head-on runs that come closest to the unaware human without the layer (MinDist
 # 0.895-0.898, rotations |k| = 94..99; docs/reliability.md), and run 0 (k = 0).
 HARD_RUNS = [100, 99, 98, 94, 101, 0]
+GOAL = np.array([10.0, 0.0, 0.0])
+NO_WALLS = np.zeros((0, 3))
 
 
 def with_safety(method='ours', **safety):
@@ -36,25 +42,12 @@ def with_safety(method='ours', **safety):
     return with_overrides(method_preset(method), overrides)
 
 
-def test_safety_is_off_in_every_preset_and_says_nothing():
-    for method in ('ours', 'oc', 'vibr'):
-        assert method_preset(method).safety.enabled is False
-    obs = Observation(robot_state=[0.0, 0.0, 0.0, 0.8], robot_goal=[10.0, 0.0],
-                      human_states=[[2.0, 0.0, math.pi, 0.8]], human_goals=[[-6.0, 0.0]])
-    result = Planner(method_preset('ours')).plan(obs)
-    assert result.diagnostics.safety == ''
-    assert 'safety' not in result.diagnostics.message
-
-
-@pytest.mark.parametrize('field,value', [('trigger_radius', 0.0), ('radius', -1.0),
-                                         ('check_time', 0.0), ('slack_weight', 0.0),
-                                         ('iterations', 0), ('brake_radius', 2.0),
-                                         ('enabled', 'yes')])
-def test_bad_safety_parameters_are_refused_with_their_name(field, value):
-    with pytest.raises(ValueError, match=field):
-        SafetyParams(**{field: value})
-    with pytest.raises(ValueError, match=field):
-        with_overrides(method_preset('ours'), {f'safety.{field}': value})
+def problem_with(x0, humans, obstacles=np.zeros((0, 3))):
+    """Return the IBR problem of a robot at x0 going to GOAL among humans (H, 4)."""
+    humans = np.asarray(humans, float).reshape(-1, 4)
+    goals = np.column_stack([np.full(len(humans), -6.0), humans[:, 1], humans[:, 2]])
+    return IBRProblem(np.asarray(x0, float), GOAL, humans, goals, np.zeros((0, N + 1, 2)),
+                      NO_WALLS, NO_WALLS, np.asarray(obstacles, float).reshape(-1, 3))
 
 
 def straight(x0, controls=None):
@@ -62,15 +55,38 @@ def straight(x0, controls=None):
     return Trajectory(dynamics.rollout(np.asarray(x0, float), controls, DT), controls)
 
 
+def test_safety_is_off_in_the_paper_presets_and_on_for_a_robot():
+    for method in ('ours', 'oc', 'vibr'):
+        assert method_preset(method).safety.enabled is False
+        assert robot_facing(method_preset(method)).safety.enabled is True
+    assert method_preset('ours_safe') == robot_facing(method_preset('ours'))
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 0.8], robot_goal=[10.0, 0.0],
+                      human_states=[[2.0, 0.0, math.pi, 0.8]], human_goals=[[-6.0, 0.0]])
+    result = Planner(method_preset('ours')).plan(obs)
+    assert result.diagnostics.safety == '' and result.diagnostics.guard == ''
+    assert 'safety' not in result.diagnostics.message
+    safe = Planner(method_preset('ours_safe')).plan(obs).diagnostics
+    assert safe.safety in ('clear', 'replanned', 'kept') and safe.guard in ('clear', 'brake',
+                                                                            'stopped')
+
+
+@pytest.mark.parametrize('field,value', [('trigger_radius', 0.0), ('radius', -1.0),
+                                         ('check_time', 0.0), ('slack_weight', 0.0),
+                                         ('iterations', 0), ('stop_radius', 2.0),
+                                         ('slack_penalty', -1.0), ('enabled', 'yes')])
+def test_bad_safety_parameters_are_refused_with_their_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        SafetyParams(**{field: value})
+    with pytest.raises(ValueError, match=field):
+        with_overrides(method_preset('ours'), {f'safety.{field}': value})
+
+
 def test_a_plan_clear_of_the_predictions_is_returned_untouched():
-    params = with_safety()
-    layer = SafetyLayer(params)
+    layer = SafetyLayer(with_safety())
     x0 = np.array([0.0, 0.0, 0.0, 1.0])
     plan = straight(x0)
-    humans = np.array([[5.0, 3.0, math.pi, 1.0]])        # passes 3 m to the side
-    out, report = layer.apply(x0, np.array([10.0, 0.0, 0.0]), plan, humans,
-                              [straight(humans[0]).states], np.zeros((0, N + 1, 2)),
-                              np.zeros((0, 3)))
+    problem = problem_with(x0, [[5.0, 3.0, math.pi, 1.0]])        # passes 3 m to the side
+    out, report = layer.apply(problem, plan, [straight(problem.other_states[0]).states])
     assert out is plan
     assert report.action == 'clear' and report.clearance_before > 2.9
 
@@ -81,19 +97,54 @@ def test_a_plan_through_a_constant_velocity_human_is_resolved_to_clear_it(method
     layer = SafetyLayer(params)
     x0 = np.array([0.0, 0.0, 0.0, 1.0])
     plan = straight(x0)
-    humans = np.array([[2.2, 0.1, math.pi, 1.0]])         # walks straight at the robot
+    problem = problem_with(x0, [[2.2, 0.1, math.pi, 1.0]])        # walks straight at it
     # The model believed the human would step aside: its plan passes 1.5 m to the left.
-    believed = straight(humans[0]).states.copy()
+    believed = straight(problem.other_states[0]).states.copy()
     believed[:, 1] += 1.5
-    out, report = layer.apply(x0, np.array([10.0, 0.0, 0.0]), plan, humans, [believed],
-                              np.zeros((0, N + 1, 2)), np.zeros((0, 3)))
-    assert report.action in ('replanned', 'brake')
+    out, report = layer.apply(problem, plan, [believed])
+    assert report.action == 'replanned'
     assert report.clearance_before < 0.3
     assert report.clearance_after > report.clearance_before + 0.4
-    cv = constant_velocity_positions(humans, N, DT)
+    cv = constant_velocity_positions(problem.other_states, N, DT)
     steps = int(round(params.safety.check_time / DT))
     assert clearance(out.states[:, :2], cv, steps) == pytest.approx(report.clearance_after)
     assert np.all(np.abs(out.controls) <= [1.0, 1.5 + 1e-5])
+
+
+def resolve_through_standing_person(distance, **cost_changes):
+    """Re-solve a plan at 1 m/s straight through a person ``distance`` ahead; (plan, closest)."""
+    layer = SafetyLayer(with_safety())
+    optimizer = layer.optimizer
+    if cost_changes:
+        cost = replace(optimizer.cost, **cost_changes)
+        optimizer = AgentOptimizer('robot_safety', cost, optimizer.limits, N, DT,
+                                   optimizer.settings, optimizer.wall_slack_weight)
+    x0 = np.array([0.0, 0.0, 0.0, 1.0])
+    person = np.tile([distance, 0.0], (1, N + 1, 1))
+    out = optimizer.solve_follower(x0, GOAL, NO_WALLS, person, straight(x0), None)
+    gap = out.states[:, :2] - [distance, 0.0]
+    return out, float(np.hypot(gap[:, 0], gap[:, 1]).min())
+
+
+def test_rows_beside_a_person_the_plan_runs_through_take_it_round_on_the_right():
+    out, closest = resolve_through_standing_person(3.0)
+    assert closest >= 1.05 - 0.01
+    assert out.states[:, 1].min() < -0.9 and out.states[:, 1].max() <= 1e-9   # keep right
+    assert out.states[-1, 3] > 1.4                                            # not stopping
+    # switched off, the rows ahead of and behind the person hold no way round
+    in_line, _ = resolve_through_standing_person(3.0, tangent_overlaps=False)
+    assert np.abs(in_line.states[:, 1]).max() < 0.05
+    assert in_line.states[-1, 3] < 1.0
+
+
+def test_the_exact_penalty_makes_passing_through_a_person_cost_more_than_going_round():
+    """With the squared slack alone, a goal 8 m beyond the person pays for going through."""
+    _, through = resolve_through_standing_person(1.8, tangent_overlaps=False,
+                                                 slack_weight=150.0, slack_penalty=0.0)
+    _, exact = resolve_through_standing_person(1.8, tangent_overlaps=False,
+                                               slack_weight=150.0)
+    assert through < 0.2
+    assert exact >= 1.0
 
 
 def test_braking_profile_comes_to_rest_and_never_reverses():
@@ -114,6 +165,89 @@ def test_far_agents_move_nearer_along_the_same_line_only_when_far():
     assert np.allclose(out[1], [30.0, -40.0])
     near_only = others[:1]
     assert nearer_far_agents(near_only, own, 50.0) is near_only
+
+
+# ------------------------------------------------------------------ the command guard
+def guarded(x0, accel, person_xy, omega=0.0):
+    """Return the guard's answer to a plan accelerating at ``accel``, a person at person_xy."""
+    guard = CommandGuard(with_safety())
+    controls = np.tile([omega, accel], (N, 1))
+    plan = straight(x0, controls)
+    return guard.check(np.asarray(x0, float), plan, Bodies.of(['human_0'], [person_xy]))
+
+
+@pytest.mark.parametrize('distance,action', [(2.0, 'clear'), (1.6, 'brake'), (1.0, 'stopped'),
+                                             (0.3, 'stopped')])
+def test_the_guard_brakes_where_going_on_would_leave_no_room_to_stop(distance, action):
+    """At 1.5 m/s a step (0.15 m) and braking (0.75 m) must end 0.8 m short of the person."""
+    out, report = guarded([0.0, 0.0, 0.0, 1.5], 0.0, [distance, 0.0])
+    assert report.action == action
+    if action != 'clear':
+        assert report.body == 'human_0' and report.distance == pytest.approx(distance)
+        assert out.controls[0, 1] == pytest.approx(-1.5)       # at the limit
+        assert out.states[-1, 3] == pytest.approx(0.0, abs=1e-12)
+        assert 'guard' in report.message()
+
+
+def test_the_guard_never_lets_the_robot_close_in_on_a_person_inside_the_stop_radius():
+    for xy in ([0.1, 0.0], [0.5, 0.3], [0.0, -0.7]):
+        out, report = guarded([0.0, 0.0, 0.0, 0.0], 1.5, xy)
+        path = out.states[:, :2] - xy
+        distances = np.hypot(path[:, 0], path[:, 1])
+        assert np.all(distances >= distances[0] - 1e-9), (xy, report)
+    # moving away from one is allowed
+    _, report = guarded([0.0, 0.0, 0.0, 0.0], 1.5, [-0.5, 0.0])
+    assert report.action == 'clear'
+
+
+def test_the_guard_keeps_the_plans_turn_while_braking_so_the_robot_turns_away_at_rest():
+    out, report = guarded([0.0, 0.0, 0.0, 0.0], 1.5, [0.3, 0.0], omega=-1.0)
+    assert report.action == 'brake'
+    assert out.controls[0].tolist() == [-1.0, 0.0]
+    assert np.allclose(out.states[:, :2], 0.0)
+
+
+# ------------------------------------------------------------------ the planner facade
+def test_a_person_far_away_is_left_out_and_said_so_never_a_reason_to_brake():
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 1.0], robot_goal=[10.0, 0.0],
+                      human_states=[[300.0, 0.0, math.pi, 1.0], [4.0, 3.0, 0.0, 0.0]],
+                      peripheral_states=[[-900.0, 5.0, 0.0, 1.5]])
+    for method in ('ours', 'ours_safe'):
+        result = Planner(method_preset(method)).plan(obs)
+        diag = result.diagnostics
+        assert diag.left_out == ['human_0', 'peripheral_0']
+        assert 'too far to interact: human_0, peripheral_0' in diag.message
+        assert diag.mode == 'planning' and result.unicycle_command()[0] > 1.0
+        assert len(result.human_states) == 2
+        assert np.allclose(result.human_states[0][:, 0], 300.0 - np.arange(N + 1) * 0.1)
+
+
+@pytest.mark.parametrize('method', ['ours', 'ours_safe', 'vibr'])
+@pytest.mark.parametrize('speed', [-1.0, 3.0, 49.0, 1.5 + 1e-4])
+def test_a_measured_speed_outside_the_limits_still_gets_a_command_within_them(method, speed):
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, speed], robot_goal=[10.0, 0.0],
+                      human_states=[[6.0, 0.5, math.pi, 1.0]])
+    result = Planner(method_preset(method)).plan(obs)
+    v, omega = result.unicycle_command()
+    assert 0.0 <= v <= 1.5 and abs(omega) <= 1.0
+    if abs(speed - 1.5) > 1e-3:
+        assert 'outside the limits' in result.diagnostics.message
+
+
+def test_a_disc_obstacle_on_the_path_is_kept_its_radius_plus_the_robots_away():
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 0.0], robot_goal=[8.0, 0.0],
+                      human_states=np.zeros((0, 4)), obstacles=[[3.0, 0.05, 0.9]])
+    planner = Planner(method_preset('ours_safe'))
+    x = obs.robot_state.copy()
+    closest = math.inf
+    for _ in range(120):
+        result = planner.plan(Observation(robot_state=x, robot_goal=obs.robot_goal,
+                                          human_states=obs.human_states,
+                                          obstacles=obs.obstacles))
+        x = np.array(dynamics.step_scalar(x, result.control, DT))
+        closest = min(closest, math.hypot(x[0] - 3.0, x[1] - 0.05))
+    assert closest >= 0.9 + 0.5 - 0.05
+    assert math.hypot(x[0] - 8.0, x[1]) < 0.5
 
 
 def episode_with_actions(run, human, safety):

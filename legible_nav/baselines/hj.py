@@ -44,7 +44,8 @@ import time
 from legible_nav.baselines.hj_table import (ACCURACIES, HJGridSpec, load_value_table,
                                             ValueTable)
 from legible_nav.core import dynamics
-from legible_nav.core.conditioning import validate_observation
+from legible_nav.core.conditioning import (check_finite, leave_out_far_agents, MAX_AGENT_RANGE,
+                                           validate_observation)
 from legible_nav.core.datatypes import Observation, PlanResult, QPStat, SOLVED_STATUSES
 from legible_nav.core.params import check_range, method_preset, PlannerParams
 from legible_nav.core.planner import Planner
@@ -228,14 +229,16 @@ class HJPolicy:
     def plan(self, obs: Observation) -> PlanResult:
         """Nominal plan without humans, its first control filtered against every agent."""
         start = time.perf_counter()
-        validate_observation(obs)
+        check_finite(obs)
+        near = leave_out_far_agents(obs, MAX_AGENT_RANGE).observation   # far: no threat
+        validate_observation(near)
         table = self.table
         alone = Observation(robot_state=obs.robot_state, robot_goal=obs.robot_goal,
                             human_states=np.zeros((0, 4)), walls=obs.walls)
         nominal = self.nominal.plan(alone)
-        agents = obs.human_states
-        if self.params.include_peripheral and len(obs.peripheral_states):
-            agents = np.vstack([agents, obs.peripheral_states])
+        agents = near.human_states
+        if self.params.include_peripheral and len(near.peripheral_states):
+            agents = np.vstack([agents, near.peripheral_states])
         rel = relative_states(obs.robot_state, agents)
         result = filter_control(table, rel, nominal.control, self.params,
                                 robot_speed=float(obs.robot_state[3]))

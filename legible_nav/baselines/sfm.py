@@ -53,7 +53,8 @@ import math
 import time
 
 from legible_nav.core import dynamics
-from legible_nav.core.conditioning import validate_observation
+from legible_nav.core.conditioning import (check_finite, leave_out_far_agents, MAX_AGENT_RANGE,
+                                           validate_observation)
 from legible_nav.core.datatypes import Observation, PlanDiagnostics, PlanResult, Wall
 from legible_nav.core.params import check_range, Limits
 from legible_nav.core.prediction import constant_velocity_states
@@ -236,9 +237,11 @@ class SocialForcePolicy:
     def plan(self, obs: Observation) -> PlanResult:
         """Return the control of the current force, and a rollout holding it."""
         start = time.perf_counter()
-        validate_observation(obs)
+        check_finite(obs)
+        near = leave_out_far_agents(obs, MAX_AGENT_RANGE).observation   # far: no force
+        validate_observation(near)
         p = self.params
-        control = force_to_control(obs.robot_state, social_force(obs, p), p,
+        control = force_to_control(obs.robot_state, social_force(near, p), p,
                                    arrival_speed_cap(obs.robot_state, obs.robot_goal, p))
         controls = held_controls(obs.robot_state, control, p)
         states = dynamics.rollout(obs.robot_state, controls, p.dt)

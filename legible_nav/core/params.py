@@ -170,7 +170,7 @@ class AgentCost:
         0.0, 1e7, doc='exact penalty per metre of collision slack, on top of gamma_0 '
         '(0 = the paper: the squared slack only)'))
     tangent_overlaps: bool = field(default=False, metadata=spec(
-        doc='a step linearised inside another agent\'s disc gets the tangent row beside '
+        doc="a step linearised inside another agent's disc gets the tangent row beside "
         'the disc (the side the plan leans to; right when it does not lean)'))
     budget: float | None = field(default=0.2, metadata=spec(
         0.0, 100.0, optional=True, doc='inconvenience budget rho; negative = off'))

@@ -78,7 +78,7 @@ class TrajectoryQP:
         self.limits, self.dt = limits, dt
         self.N, self.M, self.W, self.B = shape.horizon, shape.n_others, shape.n_walls, shape.blocks
         self.layout = layout = QPLayout.of(shape, self.cost.slack_weight,
-                                               self.cost.slack_penalty)
+                                           self.cost.slack_penalty)
         self.n1, self.m1 = layout.variables.count, layout.rows.count    # one block
         self.n, self.m = self.B * self.n1, self.B * self.m1
         self.a_pattern = CSCPattern.stacked(constraint_entries(layout), (self.m1, self.n1),
@@ -87,7 +87,7 @@ class TrajectoryQP:
         self.positions = ValuePositions.of(layout, self.a_pattern)
         self._build_cost_values(wall_slack_weight)
         lo, hi, q, self.u_step = _constant_bounds(layout, limits, dt, wall_slack_weight,
-                                                     self.cost.slack_penalty)
+                                                  self.cost.slack_penalty)
         a_values = constant_constraint_values(self.a_pattern.entries)[self.a_pattern.perm]
         # q, l, u and the A values live in one buffer, so one sum checks them all for
         # NaN/inf before they reach OSQP (with every bound at most +-OSQP_INF, the sum of

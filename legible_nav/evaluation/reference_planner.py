@@ -180,7 +180,7 @@ class _ReferenceProblem:
               radii: np.ndarray | None = None
               ) -> tuple[str, np.ndarray, np.ndarray, float, float, int]:
         """
-        Set the Parameters for this linearisation and solve (radii (M,): per other agent).
+        Set the Parameters for this linearisation and solve; radii (M,) per other agent.
 
         Returns (status, states, controls, max slack, solver ms, iterations).
         """
@@ -255,8 +255,8 @@ class ReferenceAgentOptimizer(SCPAgent):
         # (its budget_multiplier is interface parity: the QCQP needs no estimate; ECOS has
         # no warm start and compiled problems are kept, so reset forgets nothing else)
         if cost.slack_penalty or cost.tangent_overlaps:
-            raise ValueError('the reference planner reproduces the paper\'s problems: no '
-                             'slack_penalty, no tangent_overlaps (the safety layer\'s)')
+            raise ValueError("the reference planner reproduces the paper's problems: no "
+                             "slack_penalty, no tangent_overlaps (the safety layer's)")
         super().__init__(name, cost, limits, horizon, dt, settings, wall_slack_weight)
         self.solver = solver
 
