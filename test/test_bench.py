@@ -142,3 +142,20 @@ def test_timing_stats_name_their_entries_as_each_output_does():
     empty = timing_stats(np.array([]), 'cpu_{}_ms', math.nan)
     assert list(empty) == ['cpu_median_ms', 'cpu_p95_ms', 'cpu_max_ms']
     assert all(math.isnan(v) for v in empty.values())
+
+
+def test_the_safety_comparison_times_both_settings_and_counts_what_the_safety_did():
+    from legible_nav.evaluation.bench_report import _safety_lines
+    from legible_nav.evaluation.bench_timing import compare_safety
+    standing = load_scenario_file(REPO_ROOT / 'config' / 'scenarios' / 'person_standing.yaml')
+    episodes = [record_episode(head_on(0), 'ibr', 0, 5),
+                record_episode(standing, 'unaware', 0, 30)]   # 'ours' drives at the person
+    result = compare_safety(episodes)
+    assert result['steps'] == 35
+    for key in ('off', 'on'):
+        assert positive(result[key]['median_ms']) and positive(result[key]['head_on']['max_ms'])
+        assert positive(result[key]['scenario_files']['median_ms'])
+    acted = result['acted_steps']
+    assert acted['replanned'] + acted['guard_brake'] + acted['guard_stopped'] > 0
+    table = '\n'.join(_safety_lines(result))
+    assert '| on (`ours_safe`) |' in table and f"of {result['steps']} steps" in table

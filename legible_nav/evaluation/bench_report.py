@@ -7,6 +7,7 @@ Markdown tables, one section per part of the result that is present.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 import platform
@@ -86,12 +87,30 @@ def report(r: dict[str, Any]) -> str:
                   f"{a['exact_unsolved']} not solved exactly): position difference max "
                   f"{a['max_mm']:.3f} mm, p99 {a['p99_mm']:.3f} mm, "
                   f"median {a['median_mm']:.4f} mm"]
+    if 'safety' in r:
+        lines += _safety_lines(r['safety'])
     if 'node' in r:
         lines += _node_lines(r['node'])
     if 'plot' in r:
         lines.append(f"\nplot: {r['plot']}")
     lines.append(f"wall time {r['wall_s']:.1f} s")
     return '\n'.join(lines)
+
+
+def _safety_lines(r: dict[str, Any]) -> list[str]:
+    """Format ours with the safety behaviour off and on, and how often it acted."""
+    def row(name: str, t: dict[str, Any]) -> str:
+        cells = [t['median_ms'], t['p95_ms'], t['max_ms'], t['head_on']['median_ms'],
+                 t['scenario_files']['median_ms']]
+        return f'| {name} | ' + ' | '.join('–' if math.isnan(v) else f'{v:.2f}'
+                                           for v in cells) + ' |'
+    acted = r['acted_steps']
+    return [*_table('| ours, safety behaviour | median ms | p95 ms | max ms | head-on median '
+                    '| scenario files median |',
+                    [row('off (`ours`)', r['off']), row('on (`ours_safe`)', r['on'])]),
+            f"safety behaviour on: re-solved in {acted['replanned']}, guard braked in "
+            f"{acted['guard_brake']} and stopped in {acted['guard_stopped']} of {r['steps']} "
+            'steps']
 
 
 def _table(header: str, rows: Iterable[str]) -> list[str]:

@@ -14,6 +14,7 @@ import time
 from typing import Any, Callable
 
 from legible_nav.core.datatypes import Observation, PlanResult
+from legible_nav.core.params import method_preset
 from legible_nav.core.planner import Planner
 from legible_nav.evaluation.bench_problems import Episode, scaling_cases
 from legible_nav.evaluation.metrics import timing_stats
@@ -104,6 +105,38 @@ def compare(episodes: list[Episode], make_ours: Callable[[], Any],
     if ref is not None:
         out.update(_against_reference(ours_steps, ours_ms, osqp_ms, ref_steps, names,
                                       compile_s))
+    return out
+
+
+def compare_safety(episodes: list[Episode]) -> dict[str, Any]:
+    """
+    Replay every episode with ``ours`` and ``ours_safe`` (the safety behaviour on).
+
+    The two alternate, episode by episode and which goes first, so that the machine's drift
+    falls on both. Returns both planners' times, overall and for the head-on runs, and how
+    often the safety behaviour acted.
+    """
+    planners = {'off': Planner(method_preset('ours')), 'on': Planner(method_preset('ours_safe'))}
+    steps: dict[str, list[StepRecord]] = {'off': [], 'on': []}
+    names: list[str] = []
+    acted = {'replanned': 0, 'guard_brake': 0, 'guard_stopped': 0}
+    for k, ep in enumerate(episodes):
+        for key in (('off', 'on') if k % 2 == 0 else ('on', 'off')):
+            steps[key] += replay(planners[key], ep)
+        names += [ep.name] * len(ep.observations)
+        on = planners['on']
+        on.reset()
+        for obs in ep.observations:
+            diag = on.plan(obs).diagnostics
+            acted['replanned'] += diag.safety == 'replanned'
+            acted['guard_brake'] += diag.guard == 'brake'
+            acted['guard_stopped'] += diag.guard == 'stopped'
+    head_on = np.array([n.startswith('head-on') for n in names])
+    out: dict[str, Any] = {'steps': len(names), 'acted_steps': acted}
+    for key, records in steps.items():
+        ms = np.array([s.wall_ms for s in records])
+        out[key] = {**ms_stats(ms), 'cpu': ms_stats([s.cpu_ms for s in records]),
+                    'head_on': ms_stats(ms[head_on]), 'scenario_files': ms_stats(ms[~head_on])}
     return out
 
 

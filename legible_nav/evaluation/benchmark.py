@@ -43,7 +43,7 @@ from legible_nav.evaluation.bench_problems import (problem_set, QUICK_HEAD_ON_RU
                                                    record_episode)
 from legible_nav.evaluation.bench_qp import profile_ours, qp_accuracy, split_ours
 from legible_nav.evaluation.bench_report import machine, plot_distribution, report
-from legible_nav.evaluation.bench_timing import compare, scaling
+from legible_nav.evaluation.bench_timing import compare, compare_safety, scaling
 from legible_nav.evaluation.reference_planner import ReferencePlanner
 from legible_nav.evaluation.store import json_ready
 
@@ -65,6 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='add where one step of this package spends its time (cProfile)')
     parser.add_argument('--accuracy', action='store_true',
                         help='add how close every QP answer is to the same QP solved to 1e-10')
+    parser.add_argument('--safety', action='store_true',
+                        help='add ours with the safety behaviour off and on (ours_safe, '
+                        "the planner node's default), replayed alternately")
     parser.add_argument('--node', type=int, default=0, metavar='STEPS',
                         help='also time the ROS planner node end to end (timer to cmd_vel) '
                         'for this many planning steps against the simulator node (needs '
@@ -87,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         result['profile_ms_per_step'] = profile_ours(episodes, Planner)
     if args.accuracy:
         result['qp_accuracy'] = qp_accuracy(episodes, Planner)
+    if args.safety:
+        result['safety'] = compare_safety(episodes)
     if args.plot:
         result['plot'] = plot_distribution(
             ours_ms, ref_ms, args.plot, ours_cpu, ref_cpu,
