@@ -91,9 +91,10 @@ def test_lockstep_ros_episode_repeats_the_in_process_episode(start_node, ros_env
         # No re-sent states (they would change the message counts) even on a slow machine.
         '-p', 'lockstep_timeout:=30.0', '-p', f'metrics_file:={metrics_file}')
     # In process meanwhile: the episode the ROS run must repeat.
-    # (the planner node runs ours with the safety behaviour on: ours_safe)
+    # The planner node runs ours with the safety behaviour on (ours_safe); its method
+    # parameter, which labels the metrics, says ours.
     result = run_episode(head_on(0), make_robot_policy('ours_safe'), 'ibr', seed=0,
-                         method='ours_safe')
+                         method='ours')
     expected = json.loads(json.dumps(json_ready(episode_metrics(result))))
     assert simulator.wait(240) == 0, simulator.output()
     assert planner.stop() == 0, planner.output()
