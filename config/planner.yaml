@@ -21,7 +21,11 @@ planner:
     goal_tolerance: 0.2         # m: stop at the goal; 0 = never stop
     odom_timeout: 0.5           # s: older odometry -> zero velocity
     human_timeout: 1.0          # s: older track -> constant-velocity peripheral agent
-    human_drop_timeout: 3.0     # s: older track -> dropped
+    human_drop_timeout: 3.0     # s: older track (peripheral too) -> held as an obstacle
+    hold_time: 10.0             # s: held this long where last seen, then forgotten, and
+                                # the robot proceeds carefully this long again
+    hold_growth: 0.2            # m/s: a held obstacle's radius grows by this
+    careful_speed: 0.5          # m/s: highest speed while proceeding carefully
     walls_file: ''              # scenario YAML whose walls the planner avoids ('' = none)
     # A real-time deadline per planning step (ms), so that a robot gets a command in time
     # (default 0.0 = none). Lockstep runs use 0.0, since a deadline makes the result depend
@@ -63,11 +67,14 @@ planner:
     #   check_termination: 5
     #   polishing: false
     #   budget_iterations: 6            # most budget corrections per solve
-    # safety:                       # safety layer beyond the paper (off by default)
-    #   enabled: false
-    #   trigger_radius: 0.95            # m: a plan this close to a prediction is re-solved
-    #   radius: 1.05                    # m: collision radius of the re-solve
-    #   check_time: 1.0                 # s
-    #   slack_weight: 1000.0
-    #   iterations: 2
-    #   brake_radius: 0.5               # m
+    safety:                         # the safety behaviour beyond the paper
+      # On: the robot-facing default, what the node runs with or without this file. The
+      # paper's presets, as the `episode` and `experiment` commands run them, have it off.
+      enabled: true
+      # trigger_radius: 0.95            # m: a plan this close to a prediction is re-solved
+      # radius: 1.05                    # m: collision radius of the re-solve
+      # check_time: 1.0                 # s: how far ahead the predictions are trusted
+      # slack_weight: 1000.0            # gamma_0 of the re-solve
+      # iterations: 2                   # SCP iterations of the re-solve
+      # slack_penalty: 10000.0          # exact penalty per metre of collision slack
+      # stop_radius: 0.8                # m: the command guard keeps this from everyone; <= radius

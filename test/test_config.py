@@ -1,16 +1,19 @@
 """
 config/planner.yaml and the planner node's parameters agree with the one parameter schema.
 
-Every key of the YAML, set or commented out, is a schema parameter with the dataclass
-default, unless its comment says ``(default ...)`` and why; every parameter a running node
-declares has the schema's description and, where numeric, the schema's range.
+Every key of the YAML, set or commented out, is a schema parameter with the node's default
+(the dataclass default; for the core, with the safety behaviour on, ``robot_facing``), unless
+its comment says ``(default ...)`` and why; a node started without the file runs with the
+values the file sets but for those; every parameter a running node declares has the
+schema's description and, where numeric, the schema's range.
 """
 
 import dataclasses
 from pathlib import Path
 import re
 
-from legible_nav.core.params import field_spec, method_preset, PlannerParams, with_overrides
+from legible_nav.core.params import (field_spec, method_preset, PlannerParams, robot_facing,
+                                     with_overrides)
 import pytest
 import yaml
 
@@ -19,8 +22,13 @@ ros_params = pytest.importorskip('legible_nav.nodes.ros_params', reason='rclpy n
 
 REPO = Path(__file__).resolve().parents[1]
 PLANNER_YAML = REPO / 'config' / 'planner.yaml'
-# A commented-out parameter line inside ros__parameters: '    # key: value' or nested deeper.
-COMMENTED_KEY = re.compile(r'^(    )# ( *[a-z_]+:.*)$')
+# A commented-out parameter line inside ros__parameters: '    # key: value', '    #   key:
+# value' below a commented-out section, '      # key: value' in a section that is set.
+COMMENTED_KEY = re.compile(r'^(\s*)# ( *[a-z_]+:.*)$')
+# The core parameters a node declares without a params file (ros_params).
+NODE_CORE_DEFAULTS = robot_facing(method_preset('ours'))
+# The YAML's values that are not the node's defaults (each one's comment says why).
+NOT_DEFAULTS = ['cmd_vel_stamped', 'max_planning_ms']
 
 
 def schema_fields(params, prefix=''):
@@ -67,9 +75,14 @@ def comment_of(lines: list[str], key: str) -> str:
 def schema_defaults() -> dict:
     """Every planner parameter the YAML may set: method, core tunables, node parameters."""
     params = {'method': (None, 'ours')}
-    params.update(schema_fields(PlannerParams()))
+    params.update(schema_fields(NODE_CORE_DEFAULTS))
     params.update(schema_fields(ros_params.PlannerNodeParams()))
     return params
+
+
+def set_values() -> dict:
+    """{dotted key: value} of every key planner.yaml sets."""
+    return flatten(yaml.safe_load(PLANNER_YAML.read_text())['planner']['ros__parameters'])
 
 
 def as_ros(f, value):
@@ -81,7 +94,7 @@ def as_ros(f, value):
 
 def test_every_set_key_of_planner_yaml_has_the_schema_default_or_says_why_not():
     lines = PLANNER_YAML.read_text().splitlines()
-    values = flatten(yaml.safe_load('\n'.join(lines))['planner']['ros__parameters'])
+    values = set_values()
     schema = schema_defaults()
     assert set(values) <= set(schema), sorted(set(values) - set(schema))
     differing = []
@@ -91,7 +104,8 @@ def test_every_set_key_of_planner_yaml_has_the_schema_default_or_says_why_not():
             differing.append(key)
             assert f'(default {yaml_text(default)}' in comment_of(lines, key), \
                 f'{key}: {value!r} is not the default {default!r}, and no comment says why'
-    assert differing == ['cmd_vel_stamped', 'max_planning_ms']
+    assert differing == NOT_DEFAULTS
+    assert values['safety.enabled'] is True       # the robot-facing default, said explicitly
     # The values are valid, too: the dataclasses accept them.
     core = {k: v for k, v in values.items() if k in schema_fields(PlannerParams())}
     with_overrides(PlannerParams(), core)
@@ -102,12 +116,16 @@ def test_every_set_key_of_planner_yaml_has_the_schema_default_or_says_why_not():
 
 def test_every_commented_out_key_of_planner_yaml_is_a_schema_tunable_with_its_default():
     lines = PLANNER_YAML.read_text().splitlines()
-    start = lines.index('  ros__parameters:')
-    uncommented = [m.group(1) + m.group(2) for line in lines[start + 1:]
-                   if (m := COMMENTED_KEY.match(line))]
-    values = flatten(yaml.safe_load('\n'.join(uncommented)))
-    schema = schema_fields(PlannerParams())
+    start = lines.index('  ros__parameters:') + 1
+    # Every commented-out key uncommented where it stands.
+    uncommented = lines[:start] + [COMMENTED_KEY.sub(r'\1\2', line) for line in lines[start:]]
+    everything = flatten(yaml.safe_load('\n'.join(uncommented))['planner']['ros__parameters'])
+    set_keys = set_values()
+    assert {k: everything[k] for k in set_keys} == set_keys, 'a set key is commented out again'
+    values = {k: v for k, v in everything.items() if k not in set_keys}
+    schema = schema_fields(NODE_CORE_DEFAULTS)
     assert len(values) > 30 and set(values) <= set(schema), sorted(set(values) - set(schema))
+    assert {'safety.slack_penalty', 'safety.stop_radius'} <= set(values)
     wrong = {key: (value, as_ros(*schema[key])) for key, value in values.items()
              if value != as_ros(*schema[key])}
     assert not wrong, f'commented values that are not the defaults (value, default): {wrong}'
@@ -165,6 +183,29 @@ def test_every_planner_node_parameter_has_the_schema_description_and_range(ros_e
         # ROS ranges are closed: an open end is stated, and refused by the dataclass.
         opening = '(' if spec.low_open else '['
         assert descriptor.additional_constraints.startswith(f'allowed range {opening}'), name
+
+
+@pytest.mark.ros
+def test_a_node_started_without_planner_yaml_runs_the_values_it_sets(ros_env):
+    import rclpy
+    from rclpy.context import Context
+    from legible_nav.nodes.planner import PlannerNode
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
+               args=['--ros-args', '--disable-external-lib-logs'])
+    try:
+        node = PlannerNode(context=context)
+        try:
+            values = {k: v for k, v in set_values().items() if k not in NOT_DEFAULTS}
+            declared = {k: node.get_parameter(k).value for k in values}
+            assert {k: list(v) if isinstance(v, (tuple, list)) else v
+                    for k, v in declared.items()} == values
+            assert node.core_params.safety.enabled and node.settings.hold_time == 10.0
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
 
 
 @pytest.mark.ros

@@ -150,6 +150,16 @@ def test_scene_markers_show_discs_goals_and_status():
     assert by_ns[('robot', 0)].scale.x == 1.0 and by_ns[('humans', 0)].pose.position.x == 8.0
     assert by_ns[('status', 0)].text == 'planning: ok'
     assert by_ns[('human_goals', 0)].type == Marker.ARROW
+    assert not any(m.ns == 'held' for m in markers.markers)
+
+
+def test_scene_markers_draw_a_held_obstacle_as_a_disc_of_its_own_radius():
+    header = conv.Header(stamp=STAMP, frame_id='odom')
+    markers = conv.scene_markers(header, [0.0, 0.0, 0.0, 0.0], [10.0, 0.0, 0.0], {}, {}, {},
+                                 0.5, 'planning: ok', held={'human': [6.0, 0.2, 1.3]})
+    (held,) = [m for m in markers.markers if m.ns == 'held']
+    assert held.type == Marker.CYLINDER and held.scale.x == held.scale.y == 2.6
+    assert (held.pose.position.x, held.pose.position.y) == (6.0, 0.2)
 
 
 def test_diagnostics_round_trip():

@@ -107,7 +107,8 @@ def test_killed_odometry_stops_the_robot_in_time_and_a_killed_tracker_ages_out(
     wait_moving(world, planner, 0.0)
     world.wait_for_diag(lambda d: d.get('humans_modelled') == 'human', 10, 'the human modelled')
 
-    # The tracker dies: constant-velocity prediction after human_timeout, then dropped.
+    # The tracker dies: constant-velocity prediction after human_timeout, then held as an
+    # obstacle where last seen (no prediction) after human_drop_timeout.
     human.kill()
     t_human = time.monotonic()
     mark = len(world.diagnostics)
@@ -123,13 +124,13 @@ def test_killed_odometry_stops_the_robot_in_time_and_a_killed_tracker_ages_out(
     assert all(s == pytest.approx(-HUMAN[3] * PERIOD, abs=1e-6) for s in steps), steps
     assert xs[0] < HUMAN[0] - HUMAN[3] * HUMAN_TIMEOUT + 1e-6
     wait_diag_after(world, mark, lambda d: d.get('agents_constant_velocity') == '' and
-                    d.get('humans_modelled') == '' and d['mode'] == 'planning', 5,
-                    'the stale human dropped')
-    t_dropped = time.monotonic()
-    assert t_dropped - t_human >= HUMAN_DROP_TIMEOUT
+                    d.get('humans_modelled') == '' and d.get('agents_held') == 'human' and
+                    d['mode'] == 'planning', 5, 'the stale human held as an obstacle')
+    t_held = time.monotonic()
+    assert t_held - t_human >= HUMAN_DROP_TIMEOUT
     n_predictions = len(world.predictions)
     time.sleep(0.5)
-    assert len(world.predictions) == n_predictions, 'a dropped track is still predicted'
+    assert len(world.predictions) == n_predictions, 'a held track is still predicted'
 
     # The odometry driver dies: zero velocity within odom_timeout + one period.
     odom.kill()

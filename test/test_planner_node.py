@@ -1,10 +1,19 @@
-"""The planner node alone, as a separate process over DDS, fed by a test publisher."""
+"""
+The planner node alone: a separate process over DDS fed by a test publisher, and in process.
 
+In process (``in_process_planner``), the node is not spun: the test sets its latest inputs
+and calls its command path, ``plan_and_publish``, as its timer would.
+"""
+
+import contextlib
 import math
 from pathlib import Path
 import threading
 import time
 
+from legible_nav.core.datatypes import PlanResult
+from legible_nav.nodes.tracks import PlanarVelocity
+import numpy as np
 import pytest
 
 
@@ -15,6 +24,67 @@ PLANNER_YAML = str(REPO / 'config' / 'planner.yaml')
 ROBOT = [0.0, 0.0, 0.0, 0.5]           # moving at 0.5 m/s toward the goal
 HUMAN = [6.0, 0.2, math.pi, 0.8]
 GOAL = [10.0, 0.0, 0.0]
+S = 1_000_000_000                      # ns per s
+
+
+@contextlib.contextmanager
+def in_process_planner(ros_env, *ros_args: str):
+    """Yield a PlannerNode made in this process, in a private context, never spun."""
+    import rclpy
+    from rclpy.context import Context
+    from legible_nav.nodes.planner import PlannerNode
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
+               args=['--ros-args', '--disable-external-lib-logs', *ros_args])
+    try:
+        node = PlannerNode(context=context)
+        try:
+            yield node
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def feed(node, robot, goal, agents=None) -> int:
+    """
+    Give the node odometry, a goal and agents' tracks as they arrived ``age`` s ago.
+
+    agents: {id: ([x, y, yaw, v], age)}. Returns the stamp (ns) to plan for.
+    """
+    now = node.get_clock().now().nanoseconds
+    node.inputs.set_odometry(np.array(robot, float), now, now)
+    node.inputs.goal = np.array(goal, float)
+    for name, (state, age) in (agents or {}).items():
+        node.inputs.set_pose(name, tuple(float(c) for c in state[:3]), now,
+                             now - int(age * S))
+        node.inputs.set_velocity(name, PlanarVelocity(float(state[3]), 0.0, False), now)
+    return now
+
+
+class FixedAnswer:
+    """A policy that answers (v, omega) whatever it sees, and keeps what it saw."""
+
+    def __init__(self, v: float, omega: float) -> None:
+        self.v, self.omega = v, omega
+        self.seen = []
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def plan(self, obs) -> PlanResult:
+        """Answer the fixed command, with the robot standing as its plan."""
+        self.seen.append(obs)
+        return PlanResult(control=np.array([self.omega, 0.0]),
+                          robot_states=np.tile(obs.robot_state, (26, 1)),
+                          robot_controls=np.zeros((25, 2)), speed_command=self.v)
+
+
+def command_of(msg) -> tuple[float, float]:
+    """(v, omega) of a Twist or TwistStamped."""
+    twist = getattr(msg, 'twist', msg)
+    return twist.linear.x, twist.angular.z
 
 
 class FakeWorld:
@@ -120,7 +190,8 @@ def test_planner_publishes_bounded_commands_at_its_rate(start_node, ros_node):
 def test_planner_stops_without_goal_or_fresh_odometry_and_ages_human_tracks(start_node,
                                                                             ros_node):
     planner = start_node('planner', '-p', 'odom_timeout:=0.5', '-p', 'human_timeout:=0.5',
-                         '-p', 'human_drop_timeout:=2.5')
+                         '-p', 'human_drop_timeout:=2.5', '-p', 'hold_time:=2.0',
+                         '-p', 'careful_speed:=0.3')
     world = FakeWorld(ros_node)
     world.wait_for_planner(planner)
     ros_node.wait_for(lambda: len(world.commands) >= 5, 10, 'commands without a goal')
@@ -133,12 +204,24 @@ def test_planner_stops_without_goal_or_fresh_odometry_and_ages_human_tracks(star
                       f'a moving command once the goal is known:\n{planner.output()}')
     world.wait_for_diag(lambda d: d.get('humans_modelled') == 'human', 5, 'the human modelled')
 
-    world.publish_human = False            # the track ages: constant velocity, then dropped
+    # The track ages: constant velocity, held as an obstacle, forgotten with a careful
+    # period (the speed capped at careful_speed), then the careful period ends.
+    world.publish_human = False
+    t_quiet = time.monotonic()
     world.wait_for_diag(lambda d: d.get('agents_constant_velocity') == 'human' and
                         d.get('humans_modelled') == '', 5, 'the stale human as peripheral')
-    world.wait_for_diag(lambda d: d.get('agents_constant_velocity') == '' and
+    world.wait_for_diag(lambda d: d.get('agents_held') == 'human' and
+                        d.get('agents_constant_velocity') == '' and
                         d.get('humans_modelled') == '' and d['mode'] == 'planning', 8,
-                        'the stale human dropped')
+                        'the stale human held as an obstacle')
+    careful = world.wait_for_diag(lambda d: d.get('careful_period') == 'True', 8,
+                                  'the careful period')
+    assert careful['agents_careful'] == 'human' and careful['agents_held'] == ''
+    world.wait_for_diag(lambda d: d.get('careful_period') == 'False' and
+                        int(d.get('commands_careful', 0)) > 0 and
+                        d.get('agents_held') == '', 8, 'the careful period over')
+    # The planner asks for more than the cap from the measured 0.5 m/s; capped, it is 0.3.
+    assert 0.3 in [v for _, v, _ in world.commands_since(t_quiet)]
 
     world.publish_odom = False
     t_stop = time.monotonic()
@@ -196,3 +279,99 @@ def test_planner_exits_non_zero_naming_an_invalid_parameter(start_node, args, ex
     status = planner.wait(30)
     assert status == 2, planner.output()
     planner.wait_for_output(expected, 1)
+
+
+def test_a_policy_answer_outside_the_limits_is_published_within_them_and_counted(ros_env):
+    with in_process_planner(ros_env) as node:
+        stamp = feed(node, ROBOT, GOAL)
+        published = []
+        for v, omega in ((float('nan'), 0.3), (3.0, -2.0), (1.0, 0.2), (-0.5, float('inf'))):
+            node.policy = FixedAnswer(v, omega)
+            published.append(command_of(node.plan_and_publish(stamp)))
+        # NaN: braking from 0.5 m/s at accel_max 1.5 for dt 0.1, straight on
+        assert published == [(pytest.approx(0.35), 0.0), (1.5, -1.0), (1.0, 0.2),
+                             (pytest.approx(0.35), 0.0)]
+        values = node.diagnostic_values()
+        assert values['commands_limited'] == 3 and values['commands_careful'] == 0
+
+
+def test_a_quiet_track_is_held_grown_then_forgotten_while_the_robot_proceeds_carefully(
+        ros_env):
+    with in_process_planner(ros_env, '-p', 'ego.collision_radius:=1.4',
+                            '-p', 'careful_speed:=0.3') as node:
+        policy = node.policy = FixedAnswer(1.2, 0.1)
+        human = [6.0, 0.2, math.pi, 0.8]
+
+        stamp = feed(node, ROBOT, GOAL, {'human': (human, 5.0)})     # past drop timeout 3 s
+        assert command_of(node.plan_and_publish(stamp)) == (1.2, 0.1)
+        obs = policy.seen[-1]
+        assert len(obs.human_states) == 0 and len(obs.peripheral_states) == 0
+        # a person's radius (half the collision radius) grown at 0.2 m/s since human_timeout
+        assert obs.obstacles[0] == pytest.approx([6.0, 0.2, 0.7 + 0.2 * 4.0], abs=1e-2)
+        values = node.diagnostic_values()
+        assert values['agents_held'] == 'human' and values['careful_period'] is False
+
+        stamp = feed(node, ROBOT, GOAL, {'human': (human, 15.0)})    # past drop + hold_time
+        assert command_of(node.plan_and_publish(stamp)) == (0.3, 0.1)
+        assert policy.seen[-1].obstacles.shape == (0, 3)
+        values = node.diagnostic_values()
+        assert values['careful_period'] is True and values['agents_careful'] == 'human'
+        assert values['agents_held'] == '' and values['commands_careful'] == 1
+        assert values['commands_limited'] == 0
+
+        stamp = feed(node, ROBOT, GOAL, {'human': (human, 0.0)})     # heard again
+        assert command_of(node.plan_and_publish(stamp)) == (1.2, 0.1)
+        assert policy.seen[-1].human_states.tolist() == [human]
+        values = node.diagnostic_values()
+        assert values['careful_period'] is False and values['humans_modelled'] == 'human'
+
+
+def test_agents_too_far_to_interact_are_reported_by_track_id_with_the_safety_actions(
+        ros_env):
+    with in_process_planner(ros_env, '-p', 'humans:=[near, far]',
+                            '-p', 'peripheral:=[cart]') as node:
+        stamp = feed(node, ROBOT, GOAL, {'near': ([6.0, 3.0, math.pi, 0.5], 0.0),
+                                         'far': ([300.0, 0.0, math.pi, 0.8], 0.0),
+                                         'cart': ([-250.0, 10.0, 0.0, 0.5], 0.0)})
+        v, omega = command_of(node.plan_and_publish(stamp))
+        values = node.diagnostic_values()
+        assert values['mode'] == 'planning', values['reason']
+        assert values['humans_modelled'] == 'near,far'
+        assert values['agents_left_out'] == 'far,cart'
+        assert values['guard'] == 'clear' and values['safety'] == 'clear'
+        assert values['guard_brake_steps'] == values['guard_stopped_steps'] == 0
+        assert 0.0 <= v <= 1.5 and abs(omega) <= 1.0
+
+
+def test_the_command_guard_braking_for_a_person_closing_in_is_counted(ros_env):
+    with in_process_planner(ros_env) as node:
+        stamp = feed(node, [0.0, 0.0, 0.0, 1.0], GOAL,
+                     {'human': ([0.9, 0.0, math.pi, 1.0], 0.0)})
+        v, _ = command_of(node.plan_and_publish(stamp))
+        values = node.diagnostic_values()
+        assert values['guard'] in ('brake', 'stopped'), values['reason']
+        assert values[f"guard_{values['guard']}_steps"] == 1
+        assert values['guard_brake_steps'] + values['guard_stopped_steps'] == 1
+        assert v == pytest.approx(1.0 - 1.5 * 0.1)          # braking at accel_max
+
+
+def test_the_hold_time_growth_and_careful_speed_change_while_the_node_runs(ros_env):
+    from rclpy.parameter import Parameter
+
+    with in_process_planner(ros_env) as node:
+        policy = node.policy = FixedAnswer(1.2, 0.0)
+        human = [6.0, 0.2, math.pi, 0.8]
+        results = node.set_parameters([Parameter('hold_growth', value=0.5),
+                                       Parameter('careful_speed', value=0.2)])
+        assert all(r.successful for r in results)
+        node.plan_and_publish(feed(node, ROBOT, GOAL, {'human': (human, 5.0)}))
+        assert policy.seen[-1].obstacles[0, 2] == pytest.approx(0.5 + 0.5 * 4.0, abs=1e-2)
+        stamp = feed(node, ROBOT, GOAL, {'human': (human, 15.0)})
+        assert command_of(node.plan_and_publish(stamp))[0] == 0.2
+        # without a hold, a track past the drop timeout is forgotten at once, no care taken
+        assert node.set_parameters([Parameter('hold_time', value=0.0)])[0].successful
+        for age in (5.0, 15.0):
+            stamp = feed(node, ROBOT, GOAL, {'human': (human, age)})
+            assert command_of(node.plan_and_publish(stamp))[0] == 1.2
+            assert policy.seen[-1].obstacles.shape == (0, 3)
+            assert node.diagnostic_values()['agents_held'] == ''

@@ -4,7 +4,8 @@ Property-based robustness of the planner over random robot, human and goal state
 Whatever the scene (agents on top of each other or far apart, speeds at and beyond the
 limits, headings many turns outside [-pi, pi], goals behind the robot or on top of it, up to
 six humans, peripheral agents, walls on either side, map coordinates far from the origin),
-the planner never raises and every command it returns is finite and within the limits.
+the planner never raises and every command it returns is finite and within the limits. The
+planner node publishes only commands within the limits, too, whatever its policy answers.
 
 Hypothesis runs derandomized (the same examples on every run, so CI is reproducible). The
 default suite runs a few hundred examples; ``LEGIBLE_NAV_STRESS=1`` runs >= 10,000 (the
@@ -218,3 +219,68 @@ def test_plan_is_the_same_in_any_map_frame_and_after_whole_turns(shift, turns):
     assert np.allclose(moved.robot_states[:, :2] - shift, base.robot_states[:, :2], atol=1e-3)
     assert np.allclose(moved.robot_states[:, 2] - 2 * math.pi * turns, base.robot_states[:, 2],
                        atol=1e-3)
+
+
+# ------------------------------------------------------------------ the planner node
+
+# Ages (s) of a track under the node's default ageing (human_timeout 1, human_drop_timeout 3,
+# hold_time 10): modelled, constant velocity, held, forgotten with a careful period, gone.
+TRACK_AGES = (0.0, 2.0, 8.0, 18.0, 1e5)
+NODE_AGENTS = ('human', 'other', 'cart')         # two humans and a peripheral agent
+node_speeds = st.floats(-60.0, 60.0, **finite)
+# Beyond MAX_AGENT_RANGE too: the planner leaves those out, the node reports them.
+node_offsets = st.one_of(offsets, st.tuples(st.floats(-1e3, 1e3, **finite),
+                                            st.floats(-1e3, 1e3, **finite)))
+# What a policy may answer: anything, NaN and inf included.
+any_command = st.tuples(st.floats(allow_nan=True, allow_infinity=True),
+                        st.floats(allow_nan=True, allow_infinity=True))
+
+
+@st.composite
+def node_inputs(draw):
+    """Odometry, a goal, each agent's state and track age, and a policy's answer or None."""
+    robot = [draw(st.floats(-1e4, 1e4, **finite)), draw(st.floats(-1e4, 1e4, **finite)),
+             draw(headings), draw(node_speeds)]
+    goal_offset = draw(st.one_of(st.tuples(near, near),
+                                 st.tuples(st.floats(-2e3, 2e3, **finite),
+                                           st.floats(-2e3, 2e3, **finite))))
+    goal = [robot[0] + goal_offset[0], robot[1] + goal_offset[1]]
+    agents = {}
+    for name in NODE_AGENTS:
+        dx, dy = draw(node_offsets)
+        agents[name] = ([robot[0] + dx, robot[1] + dy, draw(headings), draw(node_speeds)],
+                        draw(st.sampled_from(TRACK_AGES)))
+    return robot, goal, agents, draw(st.one_of(st.none(), any_command))
+
+
+@pytest.fixture(params=['ours', 'sfm'])
+def node_and_policy(request, ros_env):
+    """Give a planner node of the method (in process, not spun) and its own policy."""
+    from test_planner_node import in_process_planner
+    with in_process_planner(ros_env, '-p', f'method:={request.param}',
+                            '-p', 'humans:=[human, other]', '-p', 'peripheral:=[cart]') as node:
+        yield node, node.policy
+
+
+@pytest.mark.ros
+@settings(max_examples=600 if STRESS else 60, derandomize=True, deadline=None, database=None,
+          print_blob=True, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                  HealthCheck.too_slow,
+                                                  HealthCheck.data_too_large])
+@given(inputs=node_inputs())
+def test_every_command_the_planner_node_publishes_is_within_the_limits(
+        node_and_policy, inputs):
+    """Whatever the robot's state, the people's and the policy's answer (NaN included)."""
+    from test_planner_node import command_of, feed, FixedAnswer
+    node, own_policy = node_and_policy
+    robot, goal, agents, answer = inputs
+    node.policy = own_policy if answer is None else FixedAnswer(*answer)
+    stamp = feed(node, robot, goal, agents)
+    v, omega = command_of(node.plan_and_publish(stamp))
+    lim = node.core_params.limits
+    assert math.isfinite(v) and math.isfinite(omega)
+    assert lim.v_min <= v <= lim.v_max and abs(omega) <= lim.omega_max
+    values = node.diagnostic_values()
+    if values['careful_period']:
+        assert v <= node.settings.careful_speed
+    assert set(node.stats.left_out) <= set(NODE_AGENTS), node.stats.left_out

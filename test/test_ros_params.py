@@ -28,8 +28,8 @@ def test_a_name_that_is_not_a_tunable_is_refused_by_name(name):
     ({'dt': 0.0}, 'parameter dt = 0.0 is outside the allowed range (0.0, 1.0]'),
     ({'limits.v_max': -1.0},
      'parameter limits.v_max = -1.0 is outside the allowed range (0.0, 10.0]'),
-    ({'safety.brake_radius': 2.0},
-     'parameter safety.brake_radius = 2.0 is outside the allowed range [0.0, 0.95]'),
+    ({'safety.stop_radius': 2.0},
+     'parameter safety.stop_radius = 2.0 is outside the allowed range [0.0, 1.05]'),
     ({'ego.slack_discount': 0.0},
      'parameter ego.slack_discount = 0.0 is outside the allowed range (0.0, 1.0]'),
 ])
@@ -55,6 +55,13 @@ def test_node_parameters_split_from_core_tunables_and_restart_ones_are_refused()
                                              r'node runs; restart'):
             ros_params.split_changes(settings, [Parameter(name, value=value)])
     assert ros_params.updated(settings, node).goal_tolerance == 1.0
+    # the hold and the careful period may change while the node runs
+    core, node = ros_params.split_changes(settings, [
+        Parameter('hold_time', value=4.0), Parameter('hold_growth', value=0.5),
+        Parameter('careful_speed', value=0.3)])
+    changed = ros_params.updated(settings, node)
+    assert core == {} and (changed.hold_time, changed.hold_growth, changed.careful_speed) == \
+        (4.0, 0.5, 0.3)
 
 
 @pytest.mark.parametrize('values, message', [
@@ -65,6 +72,8 @@ def test_node_parameters_split_from_core_tunables_and_restart_ones_are_refused()
      'parameters humans and peripheral: ids must be unique'),
     ({'lockstep': True}, 'parameter lockstep = true needs cmd_vel_stamped = true'),
     ({'rate_hz': 0.0}, r'parameter rate_hz = 0.0 is outside the allowed range [0.1, 100.0]'),
+    ({'careful_speed': -0.1},
+     'parameter careful_speed = -0.1 is outside the allowed range [0.0, 10.0]'),
 ])
 def test_node_parameters_are_checked_together(values, message):
     with pytest.raises(ValueError) as err:

@@ -7,13 +7,14 @@ import sys
 
 from legible_nav.core.datatypes import Wall
 from legible_nav.core.prediction import INFERRED_GOAL_DISTANCE
-from legible_nav.nodes.tracks import LatestInputs, PlanarVelocity, TrackAgeing
+from legible_nav.nodes.tracks import LatestInputs, PlanarVelocity, Scene, TrackAgeing
 import numpy as np
 import pytest
 
 
 S = 1_000_000_000            # ns per s
-AGEING = TrackAgeing(human_timeout=1.0, human_drop_timeout=3.0)
+AGEING = TrackAgeing(human_timeout=1.0, human_drop_timeout=3.0, hold_time=10.0,
+                     hold_growth=0.2, person_radius=0.5)
 ROBOT = np.array([0.0, 0.0, 0.0, 0.5])
 GOAL = np.array([10.0, 0.0, 0.0])
 
@@ -38,7 +39,8 @@ def hear(inputs, name, xy_yaw, received_s, speed=None, world_frame=False, stamp=
 
 # The ROS-free parts of the nodes, tested without ROS here and in test_simulator_setup.py and
 # test_viewer_settings.py.
-@pytest.mark.parametrize('module', ['tracks', 'simulator_setup', 'viewer_settings'])
+@pytest.mark.parametrize('module', ['tracks', 'commands', 'simulator_setup',
+                                    'viewer_settings'])
 def test_the_ros_free_node_modules_load_neither_rclpy_nor_messages_nor_matplotlib(module):
     code = (f'import sys, legible_nav.nodes.{module}; '
             'print([m for m in sys.modules if m.startswith(("rclpy", "matplotlib")) or '
@@ -64,7 +66,7 @@ def test_a_fresh_human_is_modelled_with_its_goal_or_one_straight_ahead():
     assert obs.peripheral_states.shape == (0, 4)
 
 
-def test_a_stale_human_moves_on_at_constant_velocity_then_is_dropped():
+def test_a_stale_human_moves_on_at_constant_velocity_until_the_drop_timeout():
     inputs = inputs_with()
     x, y, yaw, v = 6.0, 0.2, 2.5, 0.8
     hear(inputs, 'human', (x, y, yaw), 10.0, speed=v)
@@ -78,25 +80,115 @@ def test_a_stale_human_moves_on_at_constant_velocity_then_is_dropped():
                                                   y + v * math.sin(yaw) * age, yaw, v]
     assert stale.observation.peripheral_states.tolist() == [stale.peripheral['human'].tolist()]
     assert stale.observation.human_goals is None
-    assert list(inputs.observation(13 * S, AGEING).peripheral) == ['human']   # at drop timeout
-    dropped = inputs.observation(13 * S + 1, AGEING)
-    assert dropped.modelled == [] and dropped.peripheral == {}
+    at_drop = inputs.observation(13 * S, AGEING)
+    assert list(at_drop.peripheral) == ['human'] and at_drop.held == {}
 
 
-def test_peripheral_agents_are_always_at_constant_velocity_however_old():
+def test_past_the_drop_timeout_a_track_is_held_where_last_seen_with_a_growing_radius():
+    inputs = inputs_with()
+    hear(inputs, 'human', (6.0, 0.2, 2.5), 10.0, speed=0.8)
+    for now_ns in (13 * S + 1, int(17.5 * S), 23 * S):       # up to drop + hold_time
+        scene = inputs.observation(now_ns, AGEING)
+        age = (now_ns - 10 * S) / 1e9
+        radius = 0.5 + 0.2 * (age - 1.0)                      # grown since human_timeout
+        assert scene.modelled == [] and scene.peripheral == {} and scene.careful == []
+        assert list(scene.held) == ['human']
+        assert scene.held['human'].tolist() == [6.0, 0.2, radius]
+        assert scene.observation.obstacles.tolist() == [[6.0, 0.2, radius]]
+        assert scene.observation.peripheral_states.shape == (0, 4)
+    assert inputs.observation(23 * S, AGEING).held['human'][2] == pytest.approx(2.9)
+
+
+def test_a_held_track_is_forgotten_then_the_robot_is_careful_for_hold_time_more():
+    inputs = inputs_with()
+    hear(inputs, 'human', (6.0, 0.2, 2.5), 10.0, speed=0.8)
+    for now_ns in (23 * S + 1, 28 * S, 33 * S):                # drop + hold .. drop + 2 hold
+        scene = inputs.observation(now_ns, AGEING)
+        assert scene.careful == ['human'] and scene.held == {} and scene.peripheral == {}
+        assert scene.observation.obstacles.shape == (0, 3) and scene.modelled == []
+    over = inputs.observation(33 * S + 1, AGEING)
+    assert over.careful == [] and over.held == {} and over.peripheral == {}
+    assert over.observation.obstacles.shape == (0, 3)
+
+
+@pytest.mark.parametrize('quiet_s', [0.5, 2.0, 5.0, 15.0, 100.0])
+def test_a_fresh_pose_makes_a_track_live_again_at_once_whatever_its_age(quiet_s):
+    inputs = inputs_with()
+    hear(inputs, 'human', (6.0, 0.2, 2.5), 0.0, speed=0.8)
+    inputs.observation(int(quiet_s * S), AGEING)
+    hear(inputs, 'human', (4.0, -0.3, 2.0), quiet_s, speed=0.6)
+    scene = inputs.observation(int(quiet_s * S), AGEING)
+    assert scene.modelled == ['human'] and scene.held == {} and scene.careful == []
+    assert scene.observation.human_states.tolist() == [[4.0, -0.3, 2.0, 0.6]]
+
+
+def test_without_hold_time_a_track_is_forgotten_at_the_drop_timeout_and_nobody_is_careful():
+    ageing = TrackAgeing(1.0, 3.0, hold_time=0.0, hold_growth=0.2, person_radius=0.5)
+    inputs = inputs_with()
+    hear(inputs, 'human', (6.0, 0.2, 2.5), 0.0, speed=0.8)
+    assert list(inputs.observation(3 * S, ageing).peripheral) == ['human']
+    gone = inputs.observation(3 * S + 1, ageing)
+    assert gone.peripheral == {} and gone.held == {} and gone.careful == []
+
+
+@pytest.mark.parametrize('age, stage', [
+    (0.0, 'modelled'), (1.0, 'modelled'), (1.5, 'constant_velocity'),
+    (3.0, 'constant_velocity'), (3.5, 'held'), (13.0, 'held'), (13.5, 'careful'),
+    (23.0, 'careful'), (23.5, 'forgotten')])
+def test_a_track_s_stage_follows_its_age_and_a_peripheral_agent_is_never_modelled(age, stage):
+    assert AGEING.stage(age) == stage
+    assert AGEING.stage(age, peripheral=True) == \
+        ('constant_velocity' if stage == 'modelled' else stage)
+
+
+def test_a_held_radius_is_a_person_s_at_the_human_timeout_growing_at_hold_growth():
+    ageing = TrackAgeing(1.0, 3.0, hold_time=10.0, hold_growth=0.3, person_radius=0.7)
+    assert [ageing.held_radius(age) for age in (0.5, 1.0, 3.0, 11.0)] == \
+        pytest.approx([0.7, 0.7, 1.3, 3.7])
+
+
+def test_peripheral_agents_are_at_constant_velocity_then_held_and_forgotten_as_humans():
     inputs = inputs_with(('human',), ('cart',))
     hear(inputs, 'cart', (1.0, 1.0, 0.0), 0.0, speed=0.5)
-    for now_s in (0.0, 2.0, 100.0):
+    for now_s in (0.0, 2.0, 3.0):
         scene = inputs.observation(int(now_s * S), AGEING)
         assert scene.modelled == [] and scene.peripheral['cart'][0] == 1.0 + 0.5 * now_s
+    held = inputs.observation(5 * S, AGEING)
+    assert held.peripheral == {} and held.held['cart'].tolist() == [1.0, 1.0, 0.5 + 0.2 * 4]
+    assert inputs.observation(20 * S, AGEING).careful == ['cart']
+    forgotten = inputs.observation(100 * S, AGEING)
+    assert forgotten.peripheral == {} and forgotten.held == {} and forgotten.careful == []
 
 
 def test_in_lockstep_nothing_ages():
-    inputs = inputs_with()
+    inputs = inputs_with(('human',), ('cart',))
     hear(inputs, 'human', (6.0, 0.2, math.pi), 0.0, speed=0.8)
-    scene = inputs.observation(3600 * S, TrackAgeing(1.0, 3.0, lockstep=True))
-    assert scene.modelled == ['human']
+    hear(inputs, 'cart', (1.0, 1.0, 0.0), 0.0, speed=0.5)
+    lockstep = TrackAgeing(1.0, 3.0, hold_time=10.0, hold_growth=0.2, person_radius=0.5,
+                           lockstep=True)
+    scene = inputs.observation(3600 * S, lockstep)
+    assert scene.modelled == ['human'] and list(scene.peripheral) == ['cart']
+    assert scene.held == {} and scene.careful == []
     assert scene.observation.human_states[0].tolist() == [6.0, 0.2, math.pi, 0.8]
+    assert scene.peripheral['cart'].tolist() == [1.0, 1.0, 0.0, 0.5]
+
+
+def test_the_planner_s_labels_of_left_out_agents_map_to_track_ids():
+    inputs = inputs_with(('a', 'b', 'c'), ('cart', 'dog'))
+    hear(inputs, 'a', (1.0, 0.0, 0.0), 10.0)
+    hear(inputs, 'b', (2.0, 0.0, 0.0), 8.0)              # constant velocity
+    hear(inputs, 'c', (3.0, 0.0, 0.0), 10.0)
+    hear(inputs, 'cart', (4.0, 0.0, 0.0), 5.0)           # held
+    hear(inputs, 'dog', (5.0, 0.0, 0.0), 10.0)
+    scene = inputs.observation(10 * S, AGEING)
+    assert scene.modelled == ['a', 'c'] and list(scene.peripheral) == ['b', 'dog']
+    assert list(scene.held) == ['cart']
+    assert scene.track_ids(['human_1', 'peripheral_0', 'peripheral_1', 'obstacle_0']) == \
+        ['c', 'b', 'dog', 'cart']
+    # labels that name no track of the scene stay as they are
+    assert scene.track_ids(['human_2', 'obstacle_1', 'wall_0', 'odd']) == \
+        ['human_2', 'obstacle_1', 'wall_0', 'odd']
+    assert Scene(scene.observation, []).track_ids(['human_0']) == ['human_0']
 
 
 def test_an_agent_without_a_pose_yet_is_left_out_and_one_without_twist_stands_still():

@@ -259,6 +259,7 @@ def path_to_xy_yaw(msg: Path) -> np.ndarray:
 ROBOT_COLOR = (0.17, 0.63, 0.17)      # matplotlib tab:green, as in plotting.py
 HUMAN_COLOR = (0.12, 0.47, 0.71)      # tab:blue
 PERIPHERAL_COLOR = (0.5, 0.5, 0.5)
+HELD_COLOR = (0.84, 0.15, 0.16)       # tab:red: kept clear of, not seen
 
 
 def _color(rgb: Sequence[float], alpha: float = 1.0) -> ColorRGBA:
@@ -304,12 +305,14 @@ def scene_markers(header: Header, robot: Sequence[float] | None,
                   robot_goal: Sequence[float] | None, humans: dict[str, Sequence[float]],
                   human_goals: dict[str, Sequence[float]],
                   peripheral: dict[str, Sequence[float]], agent_radius: float,
-                  status: str) -> MarkerArray:
+                  status: str, held: dict[str, Sequence[float]] | None = None
+                  ) -> MarkerArray:
     """
     Agents with their collision discs, goals and a status text, for RViz / Foxglove.
 
     agent_radius is each agent's own radius (half the planner's collision radius), so two
-    discs touch exactly when the agents are at the collision distance.
+    discs touch exactly when the agents are at the collision distance. held: the tracks held
+    as obstacles, [x, y, radius] each, drawn as discs of their own radius.
     """
     out = MarkerArray()
     out.markers.append(Marker(header=header, action=Marker.DELETEALL))
@@ -326,6 +329,8 @@ def scene_markers(header: Header, robot: Sequence[float] | None,
     for k, (_, state) in enumerate(sorted(peripheral.items())):
         out.markers.append(disc_marker('peripheral', k, state, agent_radius, PERIPHERAL_COLOR,
                                        header))
+    for k, (_, disc) in enumerate(sorted((held or {}).items())):
+        out.markers.append(disc_marker('held', k, disc, float(disc[2]), HELD_COLOR, header))
     return out
 
 

@@ -13,6 +13,10 @@ Topics (relative names, so namespaces and remaps work): subscribes ``odom``, ``g
 ``<id>/pose``, ``<id>/twist``, ``<id>/goal_pose``; publishes ``cmd_vel``, ``plan``,
 ``<id>/predicted_path``, ``markers`` and ``/diagnostics`` (1 Hz); see README.md.
 
+Every published command is within the core's limits whatever the policy answered
+(``commands``); during a careful period (a track forgotten within ``hold_time``) its speed
+is capped at ``careful_speed``.
+
 Parameters (declared from the core's schema, validated at start-up and on ``ros2 param set``)
 are in ``ros_params``; the latest inputs, track ageing and the Observation in ``tracks``.
 """
@@ -28,9 +32,9 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from legible_nav.core.datatypes import PlanResult
 from legible_nav.core.params import METHODS, PlannerParams
 from legible_nav.core.planner import Planner
-from legible_nav.core.safety import braking_control
 from legible_nav.evaluation.metrics import PLANNER_STATUS_SUFFIX, timing_stats
 from legible_nav.nodes import conversions as conv
+from legible_nav.nodes.commands import braking_command, command_within_limits, LimitedCommand
 from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import quiet_after_shutdown, subscribe_goal, Throttle
 from legible_nav.nodes.ros_params import (declare_planner_parameters, PlannerNodeParams,
@@ -75,12 +79,21 @@ class PlanningStats:
         self.rejected = 0
         self.modelled: list[str] = []       # humans in the last plan's IBR
         self.peripheral: list[str] = []     # agents it predicted at constant velocity
+        self.held: list[str] = []           # agents it kept clear of as obstacles
+        self.careful: list[str] = []        # agents forgotten within hold_time
+        self.left_out: list[str] = []       # agents too far to take part in the last plan
+        self.guard = ''                     # the last step's command guard action
+        self.safety = ''                    # the last step's safety layer action
+        self.guard_actions: collections.Counter[str] = collections.Counter()
+        self.commands_limited = 0           # commands brought within the limits
+        self.commands_careful = 0           # commands slowed down by a careful period
         self.overruns = 0
         self.deadline_hits = 0
 
     def record_plan(self, result: PlanResult | None, elapsed_ms: float,
                     budget_ms: float) -> None:
         """Count one planning step (result None: planning raised) that took elapsed_ms."""
+        self.guard = self.safety = ''
         if result is not None:
             diag = result.diagnostics
             self.last_result = result
@@ -88,9 +101,22 @@ class PlanningStats:
                 self.qp_status[s.status] += 1
             if diag.message.startswith('deadline'):
                 self.deadline_hits += 1
+            self.guard, self.safety = diag.guard, diag.safety
+            self.guard_actions[diag.guard] += 1
         if elapsed_ms > budget_ms:
             self.overruns += 1
         self.planning_ms.append(elapsed_ms)
+
+    def record_scene(self, scene: Scene, result: PlanResult | None) -> None:
+        """Keep which agent took which part in the step, by track id."""
+        self.modelled, self.peripheral = list(scene.modelled), list(scene.peripheral)
+        self.held, self.careful = list(scene.held), list(scene.careful)
+        self.left_out = scene.track_ids(result.diagnostics.left_out) if result else []
+
+    def record_command(self, command: LimitedCommand) -> None:
+        """Count a command the node had to change."""
+        self.commands_limited += bool(command.limited)
+        self.commands_careful += command.capped
 
     def values(self, mode: str, reason: str, method: str) -> dict[str, Any]:
         """Return everything /diagnostics reports."""
@@ -109,6 +135,14 @@ class PlanningStats:
             'last_stamp_ns': self.last_stamp, 'rejected_inputs': self.rejected,
             'humans_modelled': ','.join(self.modelled),
             'agents_constant_velocity': ','.join(self.peripheral),
+            'agents_held': ','.join(self.held),
+            'agents_left_out': ','.join(self.left_out),
+            'careful_period': bool(self.careful), 'agents_careful': ','.join(self.careful),
+            'guard': self.guard, 'safety': self.safety,
+            'guard_brake_steps': self.guard_actions['brake'],
+            'guard_stopped_steps': self.guard_actions['stopped'],
+            'commands_limited': self.commands_limited,
+            'commands_careful': self.commands_careful,
         }
         for step_mode, n in sorted(self.counts.items()):
             values[f'steps_{step_mode}'] = n
@@ -132,7 +166,7 @@ class PlannerNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         self.throttle = Throttle()
         self.method, core_params, settings = declare_planner_parameters(self)
-        self._use_settings(settings)
+        self._use_settings(settings, core_params)
         self._configure(core_params)
         self.stats = PlanningStats()
         self._last_mode = WAITING
@@ -194,17 +228,19 @@ class PlannerNode(Node):
         else:
             self.get_logger().info(f'method {self.method}: the IBR parameters do not apply')
             self.policy = make_robot_policy(self.method)
-        self.agent_radius = 0.5 * core_params.ego.collision_radius
 
     def _start_planner(self, core_params: PlannerParams) -> None:
         """Make a new IBR Planner (its warm start dropped)."""
         self.policy = Planner(core_params, name='robot')
 
-    def _use_settings(self, settings: PlannerNodeParams) -> None:
-        """Take the node's own settings, and the track ageing that follows from them."""
+    def _use_settings(self, settings: PlannerNodeParams, core_params: PlannerParams) -> None:
+        """Take the node's own settings, and the track ageing they and the core radius give."""
         self.settings = settings
+        # each agent's own radius: half the planner's collision radius of two agents
+        self.agent_radius = 0.5 * core_params.ego.collision_radius
         self.ageing = TrackAgeing(settings.human_timeout, settings.human_drop_timeout,
-                                  settings.lockstep)
+                                  settings.hold_time, settings.hold_growth,
+                                  self.agent_radius, settings.lockstep)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """
@@ -222,10 +258,9 @@ class PlannerNode(Node):
         except ValueError as err:
             self.get_logger().warning(f'parameter change refused: {err}')
             return SetParametersResult(successful=False, reason=str(err))
-        self._use_settings(settings)
+        self._use_settings(settings, new_core or self.core_params)
         if new_core is not None:
             self.core_params = new_core
-            self.agent_radius = 0.5 * new_core.ego.collision_radius
             if self.method in METHODS:
                 self._start_planner(new_core)
         changed = ', '.join(f'{p.name} = {p.value!r}' for p in params)
@@ -308,7 +343,7 @@ class PlannerNode(Node):
                 self.get_logger().warning('lockstep: a state arrived but no goal_pose yet; '
                                           'not answering until the goal arrives')
             return
-        msg = self._plan_and_publish(stamp)
+        msg = self.plan_and_publish(stamp)
         self._answered_stamp, self._answered_msg = stamp, msg
 
     # ------------------------------------------------------------ planning
@@ -327,7 +362,7 @@ class PlannerNode(Node):
         if settings.goal_tolerance > 0 and dist <= settings.goal_tolerance:
             return self._hold(STOPPED, f'goal reached ({dist:.2f} m <= goal_tolerance '
                                        f'{settings.goal_tolerance:g} m)')
-        self._plan_and_publish(inputs.odom_stamp)
+        self.plan_and_publish(inputs.odom_stamp)
 
     def _hold(self, mode: str, reason: str) -> None:
         """Zero velocity, with the reason in the log (throttled) and the diagnostics."""
@@ -345,8 +380,13 @@ class PlannerNode(Node):
             self.get_logger().info(f'mode {self._last_mode} -> {mode}: {reason}')
         self._last_mode, self._last_reason = mode, reason
 
-    def _plan(self, scene: Scene) -> tuple[PlanResult | None, float, float, str, str]:
-        """Plan for the scene: (result or None, v, omega, mode, reason); brake on an error."""
+    def _plan(self, scene: Scene) -> tuple[PlanResult | None, LimitedCommand, str, str]:
+        """
+        Plan for the scene: (result or None, the command to publish, mode, reason).
+
+        Brakes on a planning error; the command is within the limits whatever the policy
+        answered, and capped at careful_speed in a careful period.
+        """
         obs = scene.observation
         start = time.perf_counter()
         try:
@@ -358,8 +398,7 @@ class PlannerNode(Node):
             result = None
         elapsed_ms = 1e3 * (time.perf_counter() - start)
         if result is None:
-            u = braking_control(obs.robot_state, self.core_params)
-            v, omega = float(obs.robot_state[3] + u[1] * self.core_params.dt), 0.0
+            v, omega = braking_command(obs.robot_state, self.core_params)
             mode, reason = FALLBACK_BRAKE, 'planning raised an error'
         else:
             v, omega = result.unicycle_command()
@@ -367,21 +406,56 @@ class PlannerNode(Node):
         budget_ms = self.core_params.max_planning_ms if self.core_params.max_planning_ms > 0 \
             else 1e3 / self.settings.rate_hz
         self.stats.record_plan(result, elapsed_ms, budget_ms)
-        return result, v, omega, mode, reason
+        careful_speed = self.settings.careful_speed if scene.careful else None
+        command = command_within_limits(v, omega, obs.robot_state, self.core_params,
+                                        careful_speed)
+        return result, command, mode, reason
 
-    def _plan_and_publish(self, stamp_ns: int) -> Twist | TwistStamped:
-        """Plan from the latest inputs and publish the command, the plans and the markers."""
+    def _report_tracks(self, scene: Scene) -> None:
+        """Log when agents start being held as obstacles and when a careful period starts/ends."""
+        newly_held = [name for name in scene.held if name not in self.stats.held]
+        if newly_held:
+            self.get_logger().warning(
+                f'no valid pose of {", ".join(newly_held)} for human_drop_timeout '
+                f'{self.settings.human_drop_timeout:g} s: held as obstacles where last seen, '
+                f'for hold_time {self.settings.hold_time:g} s')
+        if bool(scene.careful) != bool(self.stats.careful):
+            if scene.careful:
+                self.get_logger().warning(
+                    f'{", ".join(scene.careful)} forgotten: proceeding carefully (speed at most '
+                    f'careful_speed {self.settings.careful_speed:g} m/s) for hold_time '
+                    f'{self.settings.hold_time:g} s')
+            else:
+                self.get_logger().info('careful period over')
+
+    def _report_command(self, command: LimitedCommand) -> None:
+        """Count a changed command, and say why (throttled)."""
+        self.stats.record_command(command)
+        if command.limited and self.throttle.ready('command limited'):
+            self.get_logger().warning(
+                f'command brought within the limits: {command.limited} '
+                f'({self.stats.commands_limited} commands limited so far)')
+
+    def plan_and_publish(self, stamp_ns: int) -> Twist | TwistStamped:
+        """
+        Plan from the latest inputs, publish the command and return it: the command path.
+
+        Publishes the plans and the markers, too. The timer (or, in lockstep, a complete
+        state set) calls it once its inputs are there: odometry and a goal.
+        """
         settings = self.settings
         scene = self.inputs.observation(self._now_ns(), self.ageing, self.walls)
-        self.stats.modelled, self.stats.peripheral = list(scene.modelled), list(scene.peripheral)
-        result, v, omega, mode, reason = self._plan(scene)
+        self._report_tracks(scene)
+        result, command, mode, reason = self._plan(scene)
+        self.stats.record_scene(scene, result)
+        self._report_command(command)
         stamp = conv.ns_to_stamp(stamp_ns)
         self.stats.counts[mode] += 1
         self.stats.last_stamp = stamp_ns
         self._set_mode(mode, reason)
         if mode != PLANNING and self.throttle.ready(f'mode {mode}'):
             self.get_logger().warning(f'{mode}: {reason}')
-        msg = conv.command_message(v, omega, settings.cmd_vel_stamped, stamp,
+        msg = conv.command_message(command.v, command.omega, settings.cmd_vel_stamped, stamp,
                                    settings.robot_frame)
         self.cmd_pub.publish(msg)
         if result is not None:
@@ -409,7 +483,8 @@ class PlannerNode(Node):
         status = f'{self._last_mode}: {self._last_reason}'
         self.marker_pub.publish(conv.scene_markers(
             header, robot, self.inputs.goal, humans, goals,
-            scene.peripheral if scene is not None else {}, self.agent_radius, status))
+            scene.peripheral if scene is not None else {}, self.agent_radius, status,
+            held=scene.held if scene is not None else {}))
 
     def diagnostic_values(self) -> dict[str, Any]:
         """Return everything /diagnostics reports."""

@@ -63,12 +63,24 @@ class PlannerNodeParams:
         1.0, 0.0, 3600.0, doc='a human track older than this (s) is predicted at constant '
         'velocity as a peripheral agent')
     human_drop_timeout: float = _node_field(
-        3.0, 0.0, 3600.0, doc='a human track older than this (s) is dropped')
+        3.0, 0.0, 3600.0, doc='a track (human or peripheral) older than this (s) is held as an '
+        'obstacle where it was last seen, for hold_time')
+    hold_time: float = _node_field(
+        10.0, 0.0, 3600.0, doc='how long (s) a track older than human_drop_timeout is held as '
+        'an obstacle before it is forgotten, and how long after that the robot proceeds '
+        'carefully (careful_speed); 0 = forgotten at once')
+    hold_growth: float = _node_field(
+        0.2, 0.0, 10.0, doc="a held obstacle's radius grows by this (m/s) from a person's "
+        'radius at human_timeout: how far the person may have walked since')
+    careful_speed: float = _node_field(
+        0.5, 0.0, 10.0, doc='the highest speed (m/s) commanded while a track forgotten within '
+        'hold_time makes the robot proceed carefully')
     humans: tuple[str, ...] = _node_field(
         ('human',), doc='ids of the humans the robot interacts with: topics <id>/pose, '
         '<id>/twist, <id>/goal_pose', change=RESTART)
     peripheral: tuple[str, ...] = _node_field(
-        (), doc='ids of agents predicted at constant velocity, never modelled as responding',
+        (), doc='ids of agents predicted at constant velocity, never modelled as responding '
+        '(held and forgotten as humans are once older than human_drop_timeout)',
         change=RESTART)
     rate_hz: float = _node_field(10.0, 0.1, 100.0, doc='planning rate (Hz)', change=RESTART)
     cmd_vel_stamped: bool = _read_only(False, 'publish cmd_vel as TwistStamped (as Nav2 '

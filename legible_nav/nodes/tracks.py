@@ -8,10 +8,18 @@ agent id -- and turns them into the core's Observation, ageing the tracks on the
 - a human whose pose is at most ``human_timeout`` old is modelled (it takes part in IBR),
   heading for its goal, or for the goal inferred straight ahead when none arrived;
 - older, up to ``human_drop_timeout``, it is predicted at constant velocity from where it was
-  last seen to where it would be now, as a peripheral agent; older still, it is left out;
-- an id listed as peripheral is always predicted at constant velocity.
+  last seen to where it would be now, as a peripheral agent (an id listed as peripheral is
+  predicted so from the start);
+- older, for ``hold_time`` more, it is held as an obstacle (``Observation.obstacles``) where
+  it was last seen, its radius a person's plus ``hold_growth`` for every second since
+  ``human_timeout``: where the person may have walked to since. A track goes stale this way
+  whether its source went quiet or its messages turned invalid (the node refuses those, so
+  the track is no longer updated);
+- older still it is forgotten, and for ``hold_time`` more the robot proceeds carefully
+  (``Scene.careful``: the node caps its speed).
 
-In lockstep every state set carries one stamp and is planned for at once, so nothing ages.
+A new pose makes the track live again at once. In lockstep every state set carries one
+stamp and is planned for at once, so nothing ages.
 Headings are unwrapped against the last one handed to the planner: a pose quaternion gives
 them in (-pi, pi], the planner needs them continuous.
 """
@@ -67,13 +75,40 @@ class Track:
         return np.array([x, y, yaw, v])
 
 
+# What a track is, by its age (TrackAgeing.stage).
+MODELLED = 'modelled'                    # a human in IBR
+CONSTANT_VELOCITY = 'constant_velocity'  # a peripheral agent
+HELD = 'held'                            # an obstacle where it was last seen
+CAREFUL = 'careful'                      # forgotten; the robot still proceeds carefully
+FORGOTTEN = 'forgotten'
+
+
 @dataclass(frozen=True)
 class TrackAgeing:
-    """How old a human's track may be before it is predicted, and before it is dropped (s)."""
+    """How a track ages: its stage and held radius by age (s), the same for every id."""
 
-    human_timeout: float
-    human_drop_timeout: float
+    human_timeout: float             # older: constant velocity
+    human_drop_timeout: float        # older: held as an obstacle
+    hold_time: float                 # held this long, then this long a careful period
+    hold_growth: float               # m/s: a held obstacle's radius grows by this
+    person_radius: float             # m: a held obstacle's radius at human_timeout
     lockstep: bool = False           # every input of a state set is of the same instant
+
+    def stage(self, age: float, peripheral: bool = False) -> str:
+        """Return what a track of this age is (a peripheral agent is never modelled)."""
+        if age <= self.human_timeout and not peripheral:
+            return MODELLED
+        if age <= self.human_drop_timeout:
+            return CONSTANT_VELOCITY
+        if age <= self.human_drop_timeout + self.hold_time:
+            return HELD
+        if age <= self.human_drop_timeout + 2.0 * self.hold_time:
+            return CAREFUL
+        return FORGOTTEN
+
+    def held_radius(self, age: float) -> float:
+        """Return a held obstacle's radius (m): a person's and how far one may have walked."""
+        return self.person_radius + self.hold_growth * max(0.0, age - self.human_timeout)
 
 
 @dataclass(frozen=True)
@@ -83,6 +118,25 @@ class Scene:
     observation: Observation
     modelled: list[str]              # ids of observation.human_states, in order
     peripheral: dict[str, np.ndarray] = field(default_factory=dict)   # id -> state now
+    held: dict[str, np.ndarray] = field(default_factory=dict)   # id -> obstacle [x, y, r]
+    careful: list[str] = field(default_factory=list)   # forgotten ids still making it careful
+
+    def track_ids(self, labels: Sequence[str]) -> list[str]:
+        """
+        Return the track ids of the planner's labels ('human_0', 'peripheral_1', 'obstacle_2').
+
+        The labels index the observation's humans, peripheral agents and obstacles, which
+        are the modelled, peripheral and held tracks in order; a label that is not one of
+        them is kept as it is.
+        """
+        groups = {'human': self.modelled, 'peripheral': list(self.peripheral),
+                  'obstacle': list(self.held)}
+        out = []
+        for label in labels:
+            kind, _, index = label.rpartition('_')
+            ids = groups.get(kind, [])
+            out.append(ids[int(index)] if index.isdigit() and int(index) < len(ids) else label)
+        return out
 
     def peripheral_predictions(self, horizon: int, dt: float) -> dict[str, np.ndarray]:
         """Return every peripheral agent's (horizon + 1, 4) constant-velocity states."""
@@ -162,25 +216,33 @@ class LatestInputs:
         self.robot_yaw_used = float(robot[2])
         humans, goals, names = [], [], []
         peripheral: dict[str, np.ndarray] = {}
+        held: dict[str, np.ndarray] = {}
+        careful: list[str] = []
         for name in self.agent_ids:
             track = self.tracks[name]
             if track.xy_yaw is None:
                 continue
-            state = track.state()
             age = 0.0 if ageing.lockstep else (now_ns - track.pose_received) / NS_PER_S
-            if name in self.human_ids and age <= ageing.human_timeout:
+            stage = ageing.stage(age, peripheral=name in self.peripheral_ids)
+            if stage == MODELLED:
+                state = track.state()
                 track.yaw_used = float(state[2])
                 humans.append(state)
                 goals.append(track.goal if track.goal is not None else inferred_goal(state))
                 names.append(name)
-            elif name in self.peripheral_ids or age <= ageing.human_drop_timeout:
-                # Stale (or peripheral): where it would be now at constant velocity.
+            elif stage == CONSTANT_VELOCITY:
+                # Where it would be now at constant velocity.
+                state = track.state()
                 track.yaw_used = float(state[2])
                 peripheral[name] = constant_velocity_state(state, age)
+            elif stage == HELD:
+                held[name] = np.array([*track.xy_yaw[:2], ageing.held_radius(age)])
+            elif stage == CAREFUL:
+                careful.append(name)
         obs = Observation(
             robot_state=robot, robot_goal=self.goal.copy(),
             human_states=np.array(humans).reshape(-1, 4),
             human_goals=np.array(goals).reshape(len(humans), 3) if humans else None,
             peripheral_states=np.array(list(peripheral.values())).reshape(-1, 4),
-            walls=walls)
-        return Scene(obs, names, peripheral)
+            walls=walls, obstacles=np.array(list(held.values())).reshape(-1, 3))
+        return Scene(obs, names, peripheral, held, careful)
