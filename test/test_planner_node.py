@@ -336,7 +336,7 @@ def test_agents_too_far_to_interact_are_reported_by_track_id_with_the_safety_act
         v, omega = command_of(node.plan_and_publish(stamp))
         values = node.diagnostic_values()
         assert values['mode'] == 'planning', values['reason']
-        assert values['humans_modelled'] == 'near,far'
+        assert values['humans_modelled'] == 'near'          # far took no part
         assert values['agents_left_out'] == 'far,cart'
         assert values['guard'] == 'clear' and values['safety'] == 'clear'
         assert values['guard_brake_steps'] == values['guard_stopped_steps'] == 0

@@ -372,6 +372,10 @@ def test_robot_never_closes_in_on_a_person_already_inside_the_collision_radius(
         farthest = max(farthest, min(s.distance, STOP_RADIUS))
         assert s.distance >= farthest - 0.05, \
             f'closed in on the person at t = {s.t:.2f} s:\n{summary(world, planner)}'
+    # from rest, the plan's first steps toward the person are the guard's to stop
+    last = world.diags()[-1]
+    assert int(last['guard_brake_steps']) + int(last['guard_stopped_steps']) > 0, \
+        summary(world, planner)
     assert_reaches_goal(world, planner)
     assert_commands_within_limits(world, planner)
 

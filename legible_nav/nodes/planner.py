@@ -112,6 +112,9 @@ class PlanningStats:
         self.modelled, self.peripheral = list(scene.modelled), list(scene.peripheral)
         self.held, self.careful = list(scene.held), list(scene.careful)
         self.left_out = scene.track_ids(result.diagnostics.left_out) if result else []
+        # a person left out as too far took no part in the plan
+        self.modelled = [n for n in self.modelled if n not in self.left_out]
+        self.peripheral = [n for n in self.peripheral if n not in self.left_out]
 
     def record_command(self, command: LimitedCommand) -> None:
         """Count a command the node had to change."""
