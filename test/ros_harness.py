@@ -13,7 +13,8 @@ This module imports rclpy only inside ``RosTestNode``, so it loads where rclpy i
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+import contextlib
 import os
 from pathlib import Path
 import re
@@ -224,3 +225,42 @@ class RosTestNode:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+@contextlib.contextmanager
+def in_process_planner(ros_env: Mapping[str, str], *ros_args: str) -> Iterator[Any]:
+    """Yield a PlannerNode made in this process, in a private context, never spun."""
+    import rclpy
+    from rclpy.context import Context
+    from legible_nav.nodes.planner import PlannerNode
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
+               args=['--ros-args', '--disable-external-lib-logs', *ros_args])
+    try:
+        node = PlannerNode(context=context)
+        try:
+            yield node
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def robot_stack_publishers(node: Any, human: str = 'human') -> tuple[Any, Any, Any, Any]:
+    """
+    Return the publishers a robot stack feeds the planner with, on an rclpy node.
+
+    (odom, <human>/pose, <human>/twist, goal_pose), the goal latched (transient local) as a
+    route planner's or RViz's goal would be kept.
+    """
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return (node.create_publisher(Odometry, 'odom', 10),
+            node.create_publisher(PoseStamped, f'{human}/pose', 10),
+            node.create_publisher(TwistStamped, f'{human}/twist', 10),
+            node.create_publisher(PoseStamped, 'goal_pose', latched))

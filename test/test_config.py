@@ -15,6 +15,7 @@ import re
 from legible_nav.core.params import (field_spec, method_preset, PlannerParams, robot_facing,
                                      with_overrides)
 import pytest
+from ros_harness import in_process_planner
 import yaml
 
 
@@ -133,22 +134,9 @@ def test_every_commented_out_key_of_planner_yaml_is_a_schema_tunable_with_its_de
 
 def node_descriptors(ros_env, *ros_args):
     """{name: ParameterDescriptor} of every parameter a PlannerNode declares (in process)."""
-    import rclpy
-    from rclpy.context import Context
-    from legible_nav.nodes.planner import PlannerNode
-
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
-               args=['--ros-args', '--disable-external-lib-logs', *ros_args])
-    try:
-        node = PlannerNode(context=context)
-        try:
-            names = node.list_parameters([], 0).names
-            return dict(zip(names, node.describe_parameters(names)))
-        finally:
-            node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
+    with in_process_planner(ros_env, *ros_args) as node:
+        names = node.list_parameters([], 0).names
+        return dict(zip(names, node.describe_parameters(names)))
 
 
 @pytest.mark.ros
@@ -187,48 +175,21 @@ def test_every_planner_node_parameter_has_the_schema_description_and_range(ros_e
 
 @pytest.mark.ros
 def test_a_node_started_without_planner_yaml_runs_the_values_it_sets(ros_env):
-    import rclpy
-    from rclpy.context import Context
-    from legible_nav.nodes.planner import PlannerNode
-
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
-               args=['--ros-args', '--disable-external-lib-logs'])
-    try:
-        node = PlannerNode(context=context)
-        try:
-            values = {k: v for k, v in set_values().items() if k not in NOT_DEFAULTS}
-            declared = {k: node.get_parameter(k).value for k in values}
-            assert {k: list(v) if isinstance(v, (tuple, list)) else v
-                    for k, v in declared.items()} == values
-            assert node.core_params.safety.enabled and node.settings.hold_time == 10.0
-        finally:
-            node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
+    with in_process_planner(ros_env) as node:
+        values = {k: v for k, v in set_values().items() if k not in NOT_DEFAULTS}
+        declared = {k: node.get_parameter(k).value for k in values}
+        assert {k: list(v) if isinstance(v, (tuple, list)) else v
+                for k, v in declared.items()} == values
+        assert node.core_params.safety.enabled and node.settings.hold_time == 10.0
 
 
 @pytest.mark.ros
 def test_node_parameters_follow_the_method_preset_and_overrides(ros_env):
-    import rclpy
-    from rclpy.context import Context
-    from legible_nav.nodes.planner import PlannerNode
-
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
-               args=['--ros-args', '--disable-external-lib-logs', '-p', 'method:=oc',
-                     '-p', 'other.budget:=0.3', '-p', 'limits.v_max:=1.2',
-                     '-p', 'peripheral:=[cart]'])
-    try:
-        node = PlannerNode(context=context)
-        try:
-            oc = method_preset('oc')
-            assert node.core_params.ego == oc.ego and node.core_params.ego.budget is None
-            assert node.core_params.other.budget == 0.3
-            assert node.core_params.limits.v_max == 1.2
-            assert node.settings.peripheral == ('cart',) and node.settings.humans == ('human',)
-            assert node.get_parameter('ego.budget').value == ros_params.ROS_NONE
-        finally:
-            node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
+    with in_process_planner(ros_env, '-p', 'method:=oc', '-p', 'other.budget:=0.3',
+                            '-p', 'limits.v_max:=1.2', '-p', 'peripheral:=[cart]') as node:
+        oc = method_preset('oc')
+        assert node.core_params.ego == oc.ego and node.core_params.ego.budget is None
+        assert node.core_params.other.budget == 0.3
+        assert node.core_params.limits.v_max == 1.2
+        assert node.settings.peripheral == ('cart',) and node.settings.humans == ('human',)
+        assert node.get_parameter('ego.budget').value == ros_params.ROS_NONE

@@ -5,7 +5,6 @@ In process (``in_process_planner``), the node is not spun: the test sets its lat
 and calls its command path, ``plan_and_publish``, as its timer would.
 """
 
-import contextlib
 import math
 from pathlib import Path
 import threading
@@ -15,6 +14,7 @@ from legible_nav.core.datatypes import PlanResult
 from legible_nav.nodes.tracks import PlanarVelocity
 import numpy as np
 import pytest
+from ros_harness import in_process_planner, robot_stack_publishers
 
 
 pytestmark = pytest.mark.ros
@@ -25,26 +25,6 @@ ROBOT = [0.0, 0.0, 0.0, 0.5]           # moving at 0.5 m/s toward the goal
 HUMAN = [6.0, 0.2, math.pi, 0.8]
 GOAL = [10.0, 0.0, 0.0]
 S = 1_000_000_000                      # ns per s
-
-
-@contextlib.contextmanager
-def in_process_planner(ros_env, *ros_args: str):
-    """Yield a PlannerNode made in this process, in a private context, never spun."""
-    import rclpy
-    from rclpy.context import Context
-    from legible_nav.nodes.planner import PlannerNode
-
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']),
-               args=['--ros-args', '--disable-external-lib-logs', *ros_args])
-    try:
-        node = PlannerNode(context=context)
-        try:
-            yield node
-        finally:
-            node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
 
 
 def feed(node, robot, goal, agents=None) -> int:
@@ -92,10 +72,8 @@ class FakeWorld:
 
     def __init__(self, ros) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-        from nav_msgs.msg import Odometry
+        from geometry_msgs.msg import Twist
         from nav_msgs.msg import Path as PathMsg
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self.ros = ros
         node = ros.node
@@ -108,12 +86,8 @@ class FakeWorld:
         self.plans: list = []
         self.predictions: list = []
         self.diagnostics: list[dict[str, str]] = []
-        self.odom_pub = node.create_publisher(Odometry, 'odom', 10)
-        self.pose_pub = node.create_publisher(PoseStamped, 'human/pose', 10)
-        self.twist_pub = node.create_publisher(TwistStamped, 'human/twist', 10)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.goal_pub = node.create_publisher(PoseStamped, 'goal_pose', latched)
+        self.odom_pub, self.pose_pub, self.twist_pub, self.goal_pub = \
+            robot_stack_publishers(node)
         node.create_subscription(Twist, 'cmd_vel', self._on_cmd, 10)
         node.create_subscription(PathMsg, 'plan', self.plans.append, 10)
         node.create_subscription(PathMsg, 'human/predicted_path', self.predictions.append, 10)

@@ -265,7 +265,7 @@ def node_inputs(draw):
 @pytest.fixture(params=['ours', 'sfm'])
 def node_and_policy(request, ros_env):
     """Give a planner node of the method (in process, not spun) and its own policy."""
-    from test_planner_node import in_process_planner
+    from ros_harness import in_process_planner
     with in_process_planner(ros_env, '-p', f'method:={request.param}',
                             '-p', 'humans:=[human, other]', '-p', 'peripheral:=[cart]') as node:
         yield node, node.policy

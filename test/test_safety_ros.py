@@ -30,6 +30,7 @@ import time
 from typing import Callable
 
 import pytest
+from ros_harness import robot_stack_publishers
 
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
@@ -104,9 +105,7 @@ class SafetyWorld:
         odom_speed(t, v) is the speed the odometry reports when the base moves at v.
         """
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseStamped, TwistStamped
-        from nav_msgs.msg import Odometry
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from geometry_msgs.msg import TwistStamped
 
         self.ros = ros
         self.node = node = ros.node
@@ -120,12 +119,8 @@ class SafetyWorld:
         self.commands: list[tuple[float, float, float, float]] = []   # (t, v, omega, distance)
         self.diagnostics: list[dict[str, str]] = []
         self._last_tick: float | None = None
-        self.odom_pub = node.create_publisher(Odometry, 'odom', 10)
-        self.pose_pub = node.create_publisher(PoseStamped, 'human/pose', 10)
-        self.twist_pub = node.create_publisher(TwistStamped, 'human/twist', 10)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.goal_pub = node.create_publisher(PoseStamped, 'goal_pose', latched)
+        self.odom_pub, self.pose_pub, self.twist_pub, self.goal_pub = \
+            robot_stack_publishers(node)
         # config/planner.yaml has cmd_vel_stamped: true
         node.create_subscription(TwistStamped, 'cmd_vel', self._on_cmd, 10)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
