@@ -168,12 +168,13 @@ def test_far_agents_move_nearer_along_the_same_line_only_when_far():
 
 
 # ------------------------------------------------------------------ the command guard
-def guarded(x0, accel, person_xy, omega=0.0):
+def guarded(x0, accel, person_xy, omega=0.0, velocity=(0.0, 0.0)):
     """Return the guard's answer to a plan accelerating at ``accel``, a person at person_xy."""
     guard = CommandGuard(with_safety())
     controls = np.tile([omega, accel], (N, 1))
     plan = straight(x0, controls)
-    return guard.check(np.asarray(x0, float), plan, Bodies.of(['human_0'], [person_xy]))
+    return guard.check(np.asarray(x0, float), plan,
+                       Bodies.of(['human_0'], [person_xy], velocity=[velocity]))
 
 
 @pytest.mark.parametrize('distance,action', [(2.0, 'clear'), (1.6, 'brake'), (1.0, 'stopped'),
@@ -187,6 +188,16 @@ def test_the_guard_brakes_where_going_on_would_leave_no_room_to_stop(distance, a
         assert out.controls[0, 1] == pytest.approx(-1.5)       # at the limit
         assert out.states[-1, 3] == pytest.approx(0.0, abs=1e-12)
         assert 'guard' in report.message()
+
+
+@pytest.mark.parametrize('distance,velocity,action', [
+    (1.6, (0.0, 0.0), 'brake'), (1.6, (1.5, 0.0), 'clear'), (1.6, (0.0, 1.5), 'clear'),
+    (1.6, (-1.0, 0.0), 'brake'), (1.0, (-1.0, 0.0), 'stopped'), (1.0, (1.5, 0.0), 'clear')])
+def test_the_guard_lets_the_robot_on_toward_where_a_person_is_leaving(
+        distance, velocity, action):
+    """A person walking out of the way does not stop the robot; one standing there does."""
+    _, report = guarded([0.0, 0.0, 0.0, 1.5], 0.0, [distance, 0.0], velocity=velocity)
+    assert report.action == action
 
 
 def test_the_guard_never_lets_the_robot_close_in_on_a_person_inside_the_stop_radius():

@@ -141,13 +141,17 @@ class Planner:
         """Let the command guard check the plan; take its braking plan when it brakes."""
         p = self.params
         n_h, n_p = len(problem.other_states), len(problem.peripheral)
+        humans = problem.other_states
+        walking = humans[:, 3:4] * np.column_stack([np.cos(humans[:, 2]), np.sin(humans[:, 2])])
+        peripheral_velocity = (problem.peripheral[:, 1] - problem.peripheral[:, 0]) / p.dt
         bodies = Bodies.of(
             [f'human_{i}' for i in range(n_h)] + [f'peripheral_{i}' for i in range(n_p)]
             + [f'obstacle_{i}' for i in range(len(problem.obstacles))],
-            np.concatenate([problem.other_states[:, :2], problem.peripheral[:, 0],
-                            problem.obstacles[:, :2]]),
+            np.concatenate([humans[:, :2], problem.peripheral[:, 0], problem.obstacles[:, :2]]),
             np.concatenate([np.zeros(n_h + n_p),
-                            problem.obstacles[:, 2] - p.ego.collision_radius / 2]))
+                            problem.obstacles[:, 2] - p.ego.collision_radius / 2]),
+            np.concatenate([walking, peripheral_velocity,
+                            np.zeros((len(problem.obstacles), 2))]))
         plan = Trajectory(out.robot_states, out.robot_controls)
         chosen, report = self.guard.check(problem.x0, plan, bodies)
         out.diagnostics.guard = report.action

@@ -1,18 +1,22 @@
 """
-The safety layer beyond the paper, and braking within the limits.
+The safety behaviour beyond the paper, and braking within the limits (docs/reliability.md A4).
 
-``SafetyLayer`` (``PlannerParams.safety``, off by default): a human who does not cooperate
-(the ``unaware`` model never avoids) can leave the robot too little room when the robot plans
-with the paper's inconvenience budget against a model of a cooperative human. After IBR, the
-robot's plan is checked against a constant-velocity prediction of every interacting human;
-when it comes closer than ``safety.trigger_radius`` within ``safety.check_time``, the robot's
-follower problem is solved again against both the modelled plans and the predictions
-(collision radius ``safety.radius``), without the budget and with a stiffer slack weight.
-If even that plan stays closer than ``safety.brake_radius``, braking along the re-solved path
-is taken instead when it keeps more clearance. See docs/reliability.md.
+On with ``PlannerParams.safety.enabled`` (the planner node's default, the ``ours_safe``
+preset), off in the paper's presets. A person who does not make room leaves a robot that
+plans against a cooperative model, with a soft collision constraint, too little room, or
+none: it drives through.
+
+- ``SafetyLayer``: after IBR, the robot's plan is checked against a constant-velocity
+  prediction of every interacting human (and the peripheral agents and obstacles); when it
+  comes closer than ``safety.trigger_radius`` within ``safety.check_time``, the robot's
+  follower problem is solved again against both the modelled plans and the predictions,
+  without the budget, with an exact penalty on the collision slack and rows beside a person
+  the plan runs through (``AgentCost.tangent_overlaps``).
+- ``CommandGuard``: the last check of the plan before its first control goes out; it brakes
+  at the limit rather than let the robot come within ``safety.stop_radius`` of a person.
 
 Braking to rest (``braking_controls``, ``braking_control``) is the one home of the stop the
-planner's fallback, the safety layer and the planner node use.
+planner's fallback, the guard and the planner node use.
 """
 
 from __future__ import annotations
@@ -159,17 +163,17 @@ class Bodies:
     xy: np.ndarray          # (K, 2) positions now
     extra: np.ndarray       # (K,) radius beyond a person's (0 for a person)
     names: tuple[str, ...]  # for the diagnostics
+    velocity: np.ndarray    # (K, 2) world velocities now (0 for an obstacle)
 
     @staticmethod
-    def of(names: Sequence[str], xy: np.ndarray, extra: np.ndarray | None = None) -> 'Bodies':
-        """Return the bodies named ``names`` at xy (K, 2) with extra radii (default 0)."""
+    def of(names: Sequence[str], xy: np.ndarray, extra: np.ndarray | None = None,
+           velocity: np.ndarray | None = None) -> 'Bodies':
+        """Return the bodies named ``names`` at xy (K, 2); extra radii and velocities 0 if None."""
         xy = np.asarray(xy, float).reshape(-1, 2)
         extra = np.zeros(len(xy)) if extra is None else np.asarray(extra, float).reshape(-1)
-        return Bodies(xy, extra, tuple(names))
-
-    def __add__(self, other: 'Bodies') -> 'Bodies':
-        return Bodies(np.vstack([self.xy, other.xy]), np.concatenate([self.extra, other.extra]),
-                      self.names + other.names)
+        velocity = np.zeros_like(xy) if velocity is None else \
+            np.asarray(velocity, float).reshape(-1, 2)
+        return Bodies(xy, extra, tuple(names), velocity)
 
 
 @dataclass
@@ -195,8 +199,9 @@ class CommandGuard:
 
     A plan passes when, after its first step and then braking as hard as the limits allow
     along its turn rates, the robot stays at least ``safety.stop_radius`` (beyond each
-    obstacle's extra radius) from every person and obstacle where they are now, and never
-    comes closer than it is now to one already inside that distance. Otherwise the robot
+    obstacle's extra radius) from every person and obstacle, where they are now or walking
+    on at their present velocity, and never comes closer than it is now to one already
+    inside that distance. Otherwise the robot
     brakes at the limit now, turning as the plan does or as keeps the most distance; when
     even that cannot keep the distance (a person closing in), it is braking to rest and the
     report says so. See docs/reliability.md for the guarantee and its assumptions.
@@ -215,11 +220,21 @@ class CommandGuard:
         return np.vstack([x0[None, :2], states[:, :2]])
 
     def _margin(self, path: np.ndarray, bodies: Bodies, now: np.ndarray) -> np.ndarray:
-        """Per body: how far the path stays outside what it must keep (< 0: it does not)."""
-        gap = path[1:, None, :] - bodies.xy[None]
-        closest = np.hypot(gap[..., 0], gap[..., 1]).min(axis=0)
+        """
+        Per body: how far the path stays outside what it must keep (< 0: it does not).
+
+        Against a person standing where they are now, or walking on as they do now,
+        whichever the path keeps clear of: a person passing the robot leaves the place they
+        stand at now, and one who stands still is both.
+        """
         keep = np.minimum(self.params.safety.stop_radius + bodies.extra, now)
-        return closest - keep + KEPT_DISTANCE
+        times = self.params.dt * np.arange(1, len(path))
+        walking = bodies.xy[None] + times[:, None, None] * bodies.velocity[None]
+        margins = []
+        for where in (bodies.xy[None], walking):
+            gap = path[1:, None, :] - where
+            margins.append(np.hypot(gap[..., 0], gap[..., 1]).min(axis=0))
+        return np.maximum(*margins) - keep + KEPT_DISTANCE
 
     def check(self, x0: np.ndarray, plan: Trajectory, bodies: Bodies
               ) -> tuple[Trajectory, GuardReport]:
