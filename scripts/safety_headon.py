@@ -33,7 +33,7 @@ FIELDS = ['human', 'safety', 'run', 'min_dist', 'robot_pi', 'robot_d2g', 'human_
 
 
 class CountingPolicy:
-    """The planner, counting the steps in which its safety layer acted."""
+    """The planner, counting the steps its safety re-solve acted and its guard braked."""
 
     def __init__(self, safety: bool) -> None:
         self.planner = make_robot_policy('ours', {'safety.enabled': safety})
@@ -46,9 +46,9 @@ class CountingPolicy:
 
     def plan(self, obs):
         result = self.planner.plan(obs)
-        if result.diagnostics.safety not in ('', 'clear'):
-            self.acted += 1
-            self.braked += result.diagnostics.safety == 'brake'
+        diag = result.diagnostics
+        self.acted += diag.safety not in ('', 'clear')
+        self.braked += diag.guard in ('brake', 'stopped')
         return result
 
 
@@ -97,7 +97,7 @@ def main() -> int:
     parser.add_argument('--runs', default='all', help="'all', 'every:K' or a comma list")
     parser.add_argument('--jobs', type=int, default=2)
     parser.add_argument('--skip-identical', action='store_true',
-                        help='simulate safety-off only where the layer acted')
+                        help='simulate safety-off only where the re-solve or the guard acted')
     parser.add_argument('--out', type=Path, required=True)
     args = parser.parse_args()
     if args.runs == 'all':
@@ -130,7 +130,8 @@ def main() -> int:
             first += [(h, False, r) for h in humans for r in runs]
         rows += run_all(first)
         if args.skip_identical:
-            acted = {(r['human'], r['run']) for r in rows if r['safety_steps'] > 0}
+            acted = {(r['human'], r['run']) for r in rows
+                     if r['safety_steps'] > 0 or r['brake_steps'] > 0}
             rows += run_all([(h, False, r) for h, r in sorted(acted)])
             for r in [r for r in rows if r['safety'] == 1 and (r['human'], r['run']) not in
                       acted]:
