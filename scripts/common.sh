@@ -5,15 +5,16 @@
 #   handled alike in every script;
 # - ln_python: the venv's python ($LEGIBLE_NAV_VENV/bin, else the repository's .venv, else
 #   python3 on PATH);
-# - ln_node_command NAME: how to start executable NAME: `ros2 run legible_nav NAME` when
-#   ros2 is on PATH, else the installed lib/legible_nav/NAME found through the ament index
-#   (AMENT_PREFIX_PATH, as `ros2 run` does), else `python -m legible_nav.nodes.NAME`;
+# - ln_node_command NAME: how to start executable NAME: the installed lib/legible_nav/NAME
+#   found through the ament index (AMENT_PREFIX_PATH), through `ros2 run legible_nav NAME`
+#   when ros2 is on PATH, else directly; without an install `python -m legible_nav.nodes.NAME`;
 # - ln_ros_defaults: DDS traffic stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
 #   in a domain of its own, unless the user set ROS_DOMAIN_ID / the discovery range;
-# - ln_start NAME LOG CMD...: start a child in the background and remember it;
-#   ln_stop_all: stop every child (SIGINT, then SIGTERM, then SIGKILL), last started first
-#   except that the recorder goes last, so it records everything the others sent;
-#   ln_install_traps: run ln_stop_all on any exit, Ctrl-C or SIGTERM;
+# - ln_start NAME LOG CMD...: start a child in the background, in a process group of its own,
+#   and remember it; ln_stop_all: stop every child's whole group (SIGINT, then SIGTERM, then
+#   SIGKILL), last started first except that the recorder goes last, so it records everything
+#   the others sent; ln_install_traps: run ln_stop_all on any exit, Ctrl-C, SIGTERM or SIGHUP;
+#   ln_node_pid NAME: the node's own pid (below `ros2 run`'s);
 # - ln_start_recorder_and_planner TOPICS METHOD [ARGS...]: the recorder and the lockstep
 #   planner of a simulated run; ln_check_running NAME...: exit 1 when one of them died
 #   (ln_find_exited NAME...: which one, in ln_exited).
@@ -83,14 +84,18 @@ print(get_package_prefix('legible_nav'))
 EOF
 }
 
-# Print the command (one word per line) that starts executable $1.
+# Print the command (one word per line) that starts executable $1. `ros2 run` only when it
+# would find the executable: ros2 on PATH alone (/opt/ros sourced, legible_nav in a venv
+# whose env file is not) would end in "Package 'legible_nav' not found".
 ln_node_command() {
   local name="$1" prefix
-  if [ -z "${LN_FORCE_MODULE:-}" ] && command -v ros2 >/dev/null 2>&1; then
-    printf '%s\n' ros2 run legible_nav "$name"
-  elif [ -z "${LN_FORCE_MODULE:-}" ] && prefix="$(ln_package_prefix)" && \
-       [ -x "$prefix/lib/legible_nav/$name" ]; then
-    printf '%s\n' "$prefix/lib/legible_nav/$name"
+  if [ -z "${LN_FORCE_MODULE:-}" ] && prefix="$(ln_package_prefix)" && \
+     [ -x "$prefix/lib/legible_nav/$name" ]; then
+    if command -v ros2 >/dev/null 2>&1; then
+      printf '%s\n' ros2 run legible_nav "$name"
+    else
+      printf '%s\n' "$prefix/lib/legible_nav/$name"
+    fi
   else
     printf '%s\n' "$ln_py" -m "legible_nav.nodes.$name"
   fi
@@ -106,17 +111,41 @@ ln_ros_defaults() {
 }
 
 ln_names=()
-ln_pids=()
+ln_pids=()    # each child's pid, which is also its process group's id
+ln_commands=()   # the name of each child's program (ros2 for `ros2 run`)
 ln_bag=""     # the recording's directory, reported on exit
 
-# ln_start NAME LOGFILE COMMAND...: start a node in the background, output to LOGFILE.
+# ln_start NAME LOGFILE COMMAND...: start a node in the background, output to LOGFILE, in a
+# process group of its own (set -m: bash sets the group in parent and child, no race). The
+# stop signals that group, so they reach the node whatever started it: `ros2 run` waits for
+# its child and passes no signal on (it swallows SIGINT; SIGTERM ends it alone and orphans
+# the node). A terminal's Ctrl-C now reaches this script only, which stops each group once.
 ln_start() {
   local name="$1" log="$2"
   shift 2
-  "$@" >"$log" 2>&1 &
+  set -m
+  "$@" </dev/null >"$log" 2>&1 &
+  set +m
   ln_names+=("$name")
   ln_pids+=("$!")
+  ln_commands+=("${1##*/}")
   ln_log "started $name (pid $!): $* (log: $log)"
+}
+
+# ln_node_pid NAME: the pid of the node itself: the child of `ros2 run` (waiting up to 5 s
+# for it to start) when that started it, else the pid ln_start started.
+ln_node_pid() {
+  local pid children="" i
+  pid="$(ln_pid_of "$1")" || return 1
+  if [ "$(ln_command_of "$1")" = ros2 ]; then
+    for (( i = 0; i < 50; i++ )); do
+      # (no newline at its end: read fails but sets children)
+      read -r children 2>/dev/null </proc/"$pid"/task/"$pid"/children || :
+      if [ -n "$children" ] || [ ! -e /proc/"$pid" ]; then break; fi
+      sleep 0.1
+    done
+  fi
+  if [ -n "$children" ]; then echo "${children%% *}"; else echo "$pid"; fi
 }
 
 # ln_start_recorder_and_planner TOPICS METHOD [PLANNER ARGS...]: the recorder (to $bag,
@@ -136,8 +165,8 @@ ln_start_recorder_and_planner() {
 
 # ln_find_exited NAME...: set ln_exited to the first named node (started by ln_start) that
 # has exited, or to "" while all run (no subshell per poll). A node found gone may have ended
-# by the same Ctrl-C as this script: the pause lets that Ctrl-C reach the INT trap first, so
-# the script still ends with 130.
+# by the same signal as this script (sent to every group, e.g. by a session's end): the pause
+# lets that signal reach this script's trap first, so the script still ends with its status.
 ln_find_exited() {
   local name i
   ln_exited=""
@@ -172,30 +201,51 @@ ln_pid_of() {
   return 1
 }
 
-# Wait up to $2 seconds for pid $1 to end.
+# ln_group_alive PGID: whether a process of group PGID still runs. Zombies do not count: an
+# orphaned node whose new parent never reaps it (PID 1 of some containers) stays one.
+ln_group_alive() {
+  local f stat fields
+  kill -0 -- "-$1" 2>/dev/null || return 1
+  for f in /proc/[0-9]*/stat; do
+    read -r stat 2>/dev/null <"$f" || continue
+    fields=(${stat##*) })      # after "(command name)", which may hold spaces
+    [ "${fields[2]}" = "$1" ] && [ "${fields[0]}" != Z ] && return 0
+  done
+  return 1
+}
+
+ln_command_of() {
+  local i
+  for i in "${!ln_names[@]}"; do
+    if [ "${ln_names[$i]}" = "$1" ]; then echo "${ln_commands[$i]}"; return 0; fi
+  done
+  return 1
+}
+
+# Wait up to $2 seconds for every process of group $1 to end.
 ln_wait_gone() {
-  local pid="$1" deadline=$(( SECONDS + $2 ))
-  while kill -0 "$pid" 2>/dev/null; do
+  local deadline=$(( SECONDS + $2 ))
+  while ln_group_alive "$1"; do
     [ "$SECONDS" -ge "$deadline" ] && return 1
     sleep 0.1
   done
   return 0
 }
 
-# Stop one child: SIGINT, then SIGTERM, then SIGKILL, each after LN_STOP_TIMEOUT s.
-# (Every status is caught: callers run under `set -e`, and a node's exit status must not
-# cut the cleanup of the others short.)
+# Stop one child's process group: SIGINT (the recorder closes its bag), then SIGTERM, then
+# SIGKILL, each after LN_STOP_TIMEOUT s. (Every status is caught: callers run under
+# `set -e`, and a node's exit status must not cut the cleanup of the others short.)
 ln_stop() {
   local name="$1" pid status=0
   pid="$(ln_pid_of "$name")" || return 0
-  if kill -0 "$pid" 2>/dev/null; then
-    kill -INT "$pid" 2>/dev/null || true
+  if ln_group_alive "$pid"; then
+    kill -INT -- "-$pid" 2>/dev/null || true
     if ! ln_wait_gone "$pid" "$LN_STOP_TIMEOUT"; then
-      ln_log "$name (pid $pid) ignored SIGINT: SIGTERM"
-      kill -TERM "$pid" 2>/dev/null || true
+      ln_log "$name (process group $pid) ignored SIGINT: SIGTERM"
+      kill -TERM -- "-$pid" 2>/dev/null || true
       if ! ln_wait_gone "$pid" "$LN_STOP_TIMEOUT"; then
-        ln_log "$name (pid $pid) ignored SIGTERM: SIGKILL"
-        kill -KILL "$pid" 2>/dev/null || true
+        ln_log "$name (process group $pid) ignored SIGTERM: SIGKILL"
+        kill -KILL -- "-$pid" 2>/dev/null || true
       fi
     fi
   fi
@@ -216,19 +266,12 @@ ln_stop_all() {
 }
 
 ln_stopping=0
-ln_interrupted=0
 ln_on_exit() {
   local status=$?
   [ "$ln_stopping" = 1 ] && return
   ln_stopping=1
   set +e      # clean up everything, whatever fails
-  trap - INT TERM
-  if [ "$ln_interrupted" = 1 ]; then
-    # Ctrl-C in a terminal reached every node too: give them a moment to end on their own
-    # (a second SIGINT while Python shuts down would kill it with a traceback).
-    local i
-    for i in "${!ln_pids[@]}"; do ln_wait_gone "${ln_pids[$i]}" 3 || break; done
-  fi
+  trap - INT TERM HUP
   ln_stop_all
   if [ -n "${ln_bag:-}" ] && [ -f "$ln_bag/metadata.yaml" ]; then
     ln_log "closed bag: $ln_bag"
@@ -240,8 +283,9 @@ ln_on_exit() {
 
 ln_install_traps() {
   trap ln_on_exit EXIT
-  trap 'ln_interrupted=1; ln_log "interrupted: stopping every node"; exit 130' INT
+  trap 'ln_log "interrupted: stopping every node"; exit 130' INT
   trap 'ln_log "terminated: stopping every node"; exit 143' TERM
+  trap 'ln_log "hung up: stopping every node"; exit 129' HUP
 }
 
 # ln_prepare_out PREFIX: the run's output directory $out (default runs/PREFIX_<UTC time>)

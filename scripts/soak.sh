@@ -42,7 +42,8 @@ trap 'ln_on_exit; rm -f "$pidfile"' EXIT
 mapfile -t simulator < <(ln_node_command simulator)
 
 ln_start_recorder_and_planner "$topics" "$method"
-{ echo "recorder $(ln_pid_of recorder)"; echo "planner $(ln_pid_of planner)"; } >"$pidfile"
+# The nodes' own pids (not `ros2 run`'s, whose memory is not the node's).
+{ echo "recorder $(ln_node_pid recorder)"; echo "planner $(ln_node_pid planner)"; } >"$pidfile"
 "$ln_py" -m legible_nav.recording.soak sample "$pidfile" "$out/rss.csv" \
   --interval "${LN_SOAK_SAMPLE_S:-3}" &
 sampler=$!
@@ -58,7 +59,7 @@ while [ "$SECONDS" -lt "$end" ] || [ "$k" = 0 ]; do
     -p cmd_vel_stamped:=true -p wait_for_subscribers:=2 -p "wait_for_topics:=$recorded" \
     -p exit_when_done:=true -p lockstep_timeout:=5.0 -p metrics_file:="$out/metrics_$k.json"
   pid="$(ln_pid_of "$name")"
-  echo "$name $pid" >>"$pidfile"
+  echo "$name $(ln_node_pid "$name")" >>"$pidfile"
   status=0
   wait "$pid" || status=$?
   if [ "$status" != 0 ] || [ ! -s "$out/metrics_$k.json" ]; then

@@ -8,12 +8,14 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 
 import pytest
 
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)          # the venv running the tests: the scripts use it too
+FAKE_ROS2 = REPO / 'test' / 'data' / 'fake_ros2'     # a stand-in of `ros2 run` (see there)
 
 SHORT_SCENARIO = """\
 name: short-head-on
@@ -124,6 +126,178 @@ def test_hitl_script_stops_every_node_on_ctrl_c_and_leaves_a_closed_bag(ros_env,
     assert not any(_alive(pid) for pid in children.values())
 
 
+def _ament_prefix(tmp_path: Path) -> Path:
+    """Make an ament prefix of legible_nav from the test venv (scripts/venv_env.sh)."""
+    prefix = tmp_path / 'prefix'
+    done = subprocess.run(['bash', str(REPO / 'scripts' / 'venv_env.sh'), str(VENV),
+                           str(prefix)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == str(prefix / 'legible_nav.env')
+    return prefix
+
+
+@pytest.fixture
+def ros2_run_env(ros_env, tmp_path) -> dict[str, str]:
+    """
+    Return the scripts' environment: the `ros2` stand-in on PATH, legible_nav in the ament index.
+
+    LN_TEST_RUN marks every process the script starts (they inherit it), so that
+    _processes_of finds any left running.
+    """
+    prefix = _ament_prefix(tmp_path)
+    env = _script_env(ros_env, LN_TEST_RUN=uuid.uuid4().hex)
+    env['PATH'] = f'{FAKE_ROS2}{os.pathsep}{env["PATH"]}'
+    env['AMENT_PREFIX_PATH'] = str(prefix)
+    return env
+
+
+def _processes_of(env: dict[str, str]) -> list[str]:
+    """Return 'pid: command' of every running process started with env's LN_TEST_RUN."""
+    marker = f'LN_TEST_RUN={env["LN_TEST_RUN"]}'.encode()
+    found = []
+    for proc in Path('/proc').iterdir():
+        try:
+            environ = (proc / 'environ').read_bytes() if proc.name.isdigit() else b''
+            command = (proc / 'cmdline').read_bytes().replace(b'\0', b' ')
+        except OSError:             # gone, or not ours
+            continue
+        if marker in environ.split(b'\0'):
+            found.append(f'{proc.name}: {command.decode(errors="replace")}')
+    return found
+
+
+def _left_running(env: dict[str, str], grace_s: float = 5.0) -> list[str]:
+    """Return the run's processes still running after grace_s; kill them (-9) if any."""
+    deadline = time.monotonic() + grace_s
+    while (left := _processes_of(env)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    for line in left:
+        try:
+            os.kill(int(line.split(':')[0]), signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return left
+
+
+def _started_by_ros2_run(stderr: str) -> set[str]:
+    return set(re.findall(r'started (\w+) \(pid \d+\): ros2 run legible_nav \w+ ', stderr))
+
+
+def test_ros2_stand_in_swallows_sigint_and_dies_alone_on_sigterm(tmp_path):
+    # What the scripts must cope with (ros2run.api.run_executable): a signal to `ros2 run`
+    # alone never reaches the executable it runs.
+    prefix = tmp_path / 'prefix'
+    (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages').mkdir(parents=True)
+    (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'pkg').touch()
+    exe = prefix / 'lib' / 'pkg' / 'sleeper'
+    exe.parent.mkdir(parents=True)
+    exe.write_text('#!/bin/sh\necho $$ > "$1"\nexec sleep 60\n')
+    exe.chmod(0o755)
+    pid_file = tmp_path / 'child.pid'
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix))
+    wrapper = subprocess.Popen([sys.executable, str(FAKE_ROS2 / 'ros2'), 'run', 'pkg', 'sleeper',
+                                str(pid_file)], env=env, start_new_session=True,
+                               stdout=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not pid_file.exists() or not pid_file.read_text().strip():
+            assert wrapper.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        child = int(pid_file.read_text())
+        wrapper.send_signal(signal.SIGINT)
+        time.sleep(1.0)
+        assert wrapper.poll() is None and _alive(child)
+        wrapper.send_signal(signal.SIGTERM)
+        assert wrapper.wait(timeout=10) == -signal.SIGTERM
+        assert _alive(child)
+    finally:
+        os.killpg(wrapper.pid, signal.SIGKILL)
+    assert wrapper.wait() == -signal.SIGTERM
+    missing = subprocess.run([sys.executable, str(FAKE_ROS2 / 'ros2'), 'run', 'nopkg', 'x'],
+                             env=env, capture_output=True, text=True, timeout=30)
+    assert missing.returncode == 1 and "Package 'nopkg' not found" in missing.stderr
+
+
+@pytest.mark.ros
+def test_run_episode_under_ros2_run_closes_the_bag_and_leaves_no_process(
+        ros2_run_env, tmp_path):
+    scenario_file = tmp_path / 'short.yaml'
+    scenario_file.write_text(SHORT_SCENARIO)
+    out = tmp_path / 'run'
+    try:
+        done = subprocess.run(['bash', str(REPO / 'scripts' / 'run_episode.sh'),
+                               '--scenario-file', str(scenario_file), '--out', str(out)],
+                              capture_output=True, text=True, timeout=300, env=ros2_run_env,
+                              cwd=tmp_path)
+    finally:
+        left = _left_running(ros2_run_env)
+    assert _started_by_ros2_run(done.stderr) == {'recorder', 'planner', 'simulator'}, \
+        done.stderr
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.strip().splitlines()[-1])['steps'] == 10
+    assert (out / 'bag' / 'metadata.yaml').exists(), done.stderr
+    assert 'ignored SIGINT' not in done.stderr and 'exited with status' not in done.stderr
+    assert left == []
+
+
+@pytest.mark.ros
+def test_hitl_under_ros2_run_stops_every_node_on_sigterm(ros2_run_env, tmp_path):
+    out = tmp_path / 'hitl'
+    log = tmp_path / 'hitl.err'
+    with log.open('w') as err:
+        script = subprocess.Popen(['bash', str(REPO / 'scripts' / 'hitl.sh'), '--out', str(out)],
+                                  stdout=subprocess.PIPE, stderr=err, text=True,
+                                  env=ros2_run_env, cwd=tmp_path, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 90
+            while not list((out / 'frames').glob('frame_*.png')):
+                assert script.poll() is None, log.read_text()
+                assert time.monotonic() < deadline, log.read_text()
+                time.sleep(0.2)
+            time.sleep(1.0)
+            script.send_signal(signal.SIGTERM)     # `kill -TERM` on the script alone
+            status = script.wait(timeout=90)
+        finally:
+            if script.poll() is None:
+                os.killpg(script.pid, signal.SIGKILL)
+            left = _left_running(ros2_run_env)
+    stderr = log.read_text()
+    assert _started_by_ros2_run(stderr) == {'recorder', 'planner', 'simulator', 'viewer'}, \
+        stderr
+    assert status == 143, stderr
+    assert (out / 'bag' / 'metadata.yaml').exists(), stderr
+    assert f'closed bag: {out / "bag"}' in stderr
+    assert 'ignored SIGINT' not in stderr
+    assert left == []
+
+
+@pytest.mark.ros
+def test_soak_under_ros2_run_reports_and_samples_the_nodes_not_ros2_run(ros2_run_env, tmp_path):
+    out = tmp_path / 'soak'
+    env = dict(ros2_run_env, LN_SOAK_SAMPLE_S='0.5')
+    try:
+        done = subprocess.run(['bash', str(REPO / 'scripts' / 'soak.sh'), '--minutes', '0.01',
+                               '--out', str(out)], capture_output=True, text=True, timeout=400,
+                              env=env, cwd=tmp_path)
+    finally:
+        left = _left_running(env)
+    assert _started_by_ros2_run(done.stderr) >= {'recorder', 'planner', 'simulator_0'}, \
+        done.stderr
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.strip().splitlines()
+    assert lines[-1] == f'report: {out / "soak.json"}'
+    report = json.loads((out / 'soak.json').read_text())
+    assert report['episodes'] >= 1 and json.loads('\n'.join(lines[:-1])) == report
+    assert (out / 'bag' / 'metadata.yaml').exists()
+    # the memory sampled is the planner's, a child of `ros2 run` (whose pid the log names)
+    wrapper = _children_of(done.stderr)['planner']
+    sampled = {row.split(',')[2] for row in (out / 'rss.csv').read_text().splitlines()[1:]
+               if row.split(',')[1] == 'planner'}
+    assert sampled and str(wrapper) not in sampled
+    assert 'ignored SIGINT' not in done.stderr and 'exited with status' not in done.stderr
+    assert left == []
+
+
 def _common(snippet: str, env: dict[str, str]) -> str:
     done = subprocess.run(['bash', '-c', f'source "{REPO}/scripts/common.sh"; {snippet}'],
                           capture_output=True, text=True, timeout=60, env=env)
@@ -137,16 +311,19 @@ def test_common_sh_runs_nodes_as_modules_without_ros2_or_an_install(tmp_path):
         [str(VENV / 'bin' / 'python'), '-m', 'legible_nav.nodes.planner']
 
 
-def test_common_sh_prefers_ros2_run_when_ros2_is_on_path(tmp_path):
-    bin_dir = tmp_path / 'bin'
-    bin_dir.mkdir()
-    ros2 = bin_dir / 'ros2'
-    ros2.write_text('#!/bin/sh\nexit 0\n')
-    ros2.chmod(0o755)
-    env = {'PATH': f'{bin_dir}:/usr/bin:/bin', 'HOME': str(tmp_path),
+def test_common_sh_prefers_ros2_run_when_ros2_finds_the_package(tmp_path):
+    env = {'PATH': f'{FAKE_ROS2}:/usr/bin:/bin', 'HOME': str(tmp_path),
            'LEGIBLE_NAV_VENV': str(VENV)}
+    # ros2 on PATH but legible_nav not in the ament index: `ros2 run` would fail
+    assert _common('ln_node_command viewer', env).splitlines()[1:] == \
+        ['-m', 'legible_nav.nodes.viewer']
+    prefix = _ament_prefix(tmp_path)
+    env['AMENT_PREFIX_PATH'] = str(prefix)
     assert _common('ln_node_command viewer', env).splitlines() == \
         ['ros2', 'run', 'legible_nav', 'viewer']
+    env['PATH'] = '/usr/bin:/bin'
+    assert _common('ln_node_command viewer', env).splitlines() == \
+        [str(prefix / 'lib' / 'legible_nav' / 'viewer')]
 
 
 def test_common_sh_keeps_dds_on_this_host_in_its_own_domain_unless_told(tmp_path):
