@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -31,6 +32,28 @@ def install(tmp_path_factory) -> Path:
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
     return ws / 'install' / 'legible_nav'
+
+
+def test_colcon_test_collects_every_test_module_and_runs_the_tests_it_is_asked_for(install):
+    # One quick test is run; collecting the suite imports every test module, so a test
+    # dependency missing from the environment colcon test builds is a collection error.
+    ws = install.parents[1]
+    env = dict(os.environ, PATH=f'{COLCON.parent}{os.pathsep}{os.environ.get("PATH", "")}',
+               MPLBACKEND='Agg')
+    env.pop('AMENT_PREFIX_PATH', None)
+    env.pop('PYTHONPATH', None)
+    done = subprocess.run([str(COLCON), 'test', '--base-paths', 'src', '--packages-select',
+                           'legible_nav', '--pytest-args', '-k',
+                           'test_every_import_of_the_tests_is_a_declared_dependency'],
+                          cwd=ws, env=env, capture_output=True, text=True, timeout=600)
+    log = (ws / 'log' / 'latest_test' / 'legible_nav' / 'stdout_stderr.log').read_text()
+    assert done.returncode == 0, done.stdout + done.stderr
+    summary = log.strip().splitlines()[-1]
+    assert re.search(r' 1 passed, \d+ deselected in ', summary) and 'error' not in summary, log
+    result = subprocess.run([str(COLCON), 'test-result', '--test-result-base', 'build'],
+                            cwd=ws, env=env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert '1 test, 0 errors, 0 failures, 0 skipped' in result.stdout
 
 
 def _installed_env(install: Path, base: dict[str, str] | None = None) -> dict[str, str]:
