@@ -4,20 +4,23 @@
 # Every parameter has a description and its allowed range in the node
 # (ros2 param describe /planner <name>), both from legible_nav/core/params.py and
 # legible_nav/nodes/ros_params.py; a value outside it stops the node at start-up with a
-# message naming the parameter. Doubles need a decimal point (1.0, not 1). A value that is
-# not the default says so: "(default ...)" and why.
-planner:
+# message naming the parameter. Doubles need a decimal point (1.0, not 1). The values set
+# here are the node's own defaults: a node started without this file runs the same.
+# '/**' applies the file to a node of any name in any namespace (-r __ns:=/robot1,
+# -r __node:=planner_left); write the node's full name instead to aim at one node only.
+/**:
   ros__parameters:
     # Robot method preset: ours (legible & proactive IBR), oc, vibr, sfm, hj.
     method: ours
     rate_hz: 10.0               # planning rate (Hz)
     lockstep: false             # true: plan once per state set, for the lockstep simulator
     # cmd_vel as TwistStamped, as Nav2 stacks take it (enable_stamped_cmd_vel) and as the
-    # lockstep simulator needs it (default false: a plain Twist, as teleop tools publish).
+    # lockstep simulator needs it; false: a plain Twist, as teleop tools publish.
     cmd_vel_stamped: true
     frame_id: odom              # world frame; poses/goals in other frames are rejected
     robot_frame: base_link      # frame_id of the stamped cmd_vel
     humans: [human]             # ids: topics <id>/pose, <id>/twist, <id>/goal_pose
+    # peripheral: []            # ids predicted at constant velocity (<id>/pose, <id>/twist)
     goal_tolerance: 0.2         # m: stop at the goal; 0 = never stop
     odom_timeout: 0.5           # s: older odometry -> zero velocity
     human_timeout: 1.0          # s: older track -> constant-velocity peripheral agent
@@ -28,8 +31,8 @@ planner:
     careful_speed: 0.5          # m/s: highest speed while proceeding carefully
     walls_file: ''              # scenario YAML whose walls the planner avoids ('' = none)
     # A real-time deadline per planning step (ms), so that a robot gets a command in time
-    # (default 0.0 = none). Lockstep runs use 0.0, since a deadline makes the result depend
-    # on the CPU.
+    # (the paper's presets, as the `episode` and `experiment` commands run them, have none).
+    # Lockstep runs set 0.0 = none, since a deadline makes the result depend on the CPU.
     max_planning_ms: 80.0
     # Overrides of the method preset (legible_nav/core/params.py). Unset, each takes the value
     # of the preset chosen by `method`; the values below are those of `ours` (the defaults).

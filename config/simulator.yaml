@@ -1,6 +1,9 @@
 # Parameters of the legible_nav simulator node:
 #   ros2 run legible_nav simulator --ros-args --params-file config/simulator.yaml
-simulator:
+# The values set here are the node's own defaults: a node started without this file runs the
+# same. '/**' applies the file to a node of any name in any namespace (-r __ns:=/robot1,
+# -r __node:=sim2); write the node's full name instead to aim at one node only.
+/**:
   ros__parameters:
     # lockstep: publish a state, wait for the planner's TwistStamped with its stamp, step
     # (exactly reproducible; the planner needs lockstep: true). realtime: step every dt on
@@ -17,15 +20,14 @@ simulator:
     dt: 0.1                     # s
     duration: -1.0              # s; 0 = never end; negative = the scenario's (5 s head-on)
     goal_tolerance: -1.0        # m: end when all are this close; negative = scenario's
-    cmd_vel_stamped: true       # cmd_vel is TwistStamped: lockstep needs it (default false)
+    cmd_vel_stamped: true       # cmd_vel is TwistStamped: lockstep needs it
     frame_id: odom
     robot_frame: base_link
     cmd_timeout: 0.5            # realtime: brake when cmd_vel is older (s)
     lockstep_timeout: 1.0       # lockstep: re-send the state when no answer came (s)
     wait_for_subscribers: 1     # lockstep: start when odom has this many subscribers
     # wait_for_topics: [cmd_vel, plan]   # lockstep: and when each has another subscriber
-    # lockstep: then wait this long (s) for all endpoints (default 0.5; more margin here
-    # for every endpoint, a recorder's too, to match)
+    # lockstep: then wait this long (s) for every endpoint, a recorder's too, to match
     start_delay: 1.0
     exit_when_done: false
     metrics_file: ''            # write the episode's metrics JSON here ('' = no)

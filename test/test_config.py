@@ -2,18 +2,17 @@
 config/planner.yaml and the planner node's parameters agree with the one parameter schema.
 
 Every key of the YAML, set or commented out, is a schema parameter with the node's default
-(the dataclass default; for the core, with the safety behaviour on, ``robot_facing``), unless
-its comment says ``(default ...)`` and why; a node started without the file runs with the
-values the file sets but for those; every parameter a running node declares has the
-schema's description and, where numeric, the schema's range.
+(the dataclass default; for the core, the method preset as a robot runs it,
+``ros_params.node_core_defaults``), so a node started without the file runs with the values
+the file sets; every parameter a running node declares has the schema's description and,
+where numeric, the schema's range.
 """
 
 import dataclasses
 from pathlib import Path
 import re
 
-from legible_nav.core.params import (field_spec, method_preset, PlannerParams, robot_facing,
-                                     with_overrides)
+from legible_nav.core.params import field_spec, method_preset, PlannerParams, with_overrides
 import pytest
 from ros_harness import in_process_planner
 import yaml
@@ -26,10 +25,8 @@ PLANNER_YAML = REPO / 'config' / 'planner.yaml'
 # A commented-out parameter line inside ros__parameters: '    # key: value', '    #   key:
 # value' below a commented-out section, '      # key: value' in a section that is set.
 COMMENTED_KEY = re.compile(r'^(\s*)# ( *[a-z_]+:.*)$')
-# The core parameters a node declares without a params file (ros_params).
-NODE_CORE_DEFAULTS = robot_facing(method_preset('ours'))
-# The YAML's values that are not the node's defaults (each one's comment says why).
-NOT_DEFAULTS = ['cmd_vel_stamped', 'max_planning_ms']
+# The core parameters a node declares without a params file.
+NODE_CORE_DEFAULTS = ros_params.node_core_defaults('ours')
 
 
 def schema_fields(params, prefix=''):
@@ -55,24 +52,6 @@ def flatten(tree, prefix=''):
     return out
 
 
-def yaml_text(value) -> str:
-    """Write a value as planner.yaml does (false, 0.0, [human])."""
-    if isinstance(value, tuple):
-        value = list(value)
-    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()
-
-
-def comment_of(lines: list[str], key: str) -> str:
-    """Return the comment of the line setting key, with the comment lines right above it."""
-    index = next(i for i, line in enumerate(lines) if re.match(rf'^\s*{key}:', line))
-    text = lines[index].partition('#')[2]
-    above = index - 1
-    while above >= 0 and lines[above].strip().startswith('#'):
-        text = lines[above].strip().lstrip('#') + ' ' + text
-        above -= 1
-    return text
-
-
 def schema_defaults() -> dict:
     """Every planner parameter the YAML may set: method, core tunables, node parameters."""
     params = {'method': (None, 'ours')}
@@ -83,7 +62,7 @@ def schema_defaults() -> dict:
 
 def set_values() -> dict:
     """{dotted key: value} of every key planner.yaml sets."""
-    return flatten(yaml.safe_load(PLANNER_YAML.read_text())['planner']['ros__parameters'])
+    return flatten(yaml.safe_load(PLANNER_YAML.read_text())['/**']['ros__parameters'])
 
 
 def as_ros(f, value):
@@ -93,20 +72,16 @@ def as_ros(f, value):
     return list(value) if isinstance(value, tuple) else value
 
 
-def test_every_set_key_of_planner_yaml_has_the_schema_default_or_says_why_not():
-    lines = PLANNER_YAML.read_text().splitlines()
+def test_every_set_key_of_planner_yaml_is_the_node_default():
     values = set_values()
     schema = schema_defaults()
     assert set(values) <= set(schema), sorted(set(values) - set(schema))
-    differing = []
-    for key, value in values.items():
-        f, default = schema[key]
-        if value != as_ros(f, default):
-            differing.append(key)
-            assert f'(default {yaml_text(default)}' in comment_of(lines, key), \
-                f'{key}: {value!r} is not the default {default!r}, and no comment says why'
-    assert differing == NOT_DEFAULTS
-    assert values['safety.enabled'] is True       # the robot-facing default, said explicitly
+    differing = {key: (value, as_ros(*schema[key])) for key, value in values.items()
+                 if value != as_ros(*schema[key])}
+    assert not differing, f'values that are not the node defaults (value, default): {differing}'
+    # the robot-facing defaults, said explicitly
+    assert values['safety.enabled'] is True and values['max_planning_ms'] == 80.0
+    assert values['cmd_vel_stamped'] is True
     # The values are valid, too: the dataclasses accept them.
     core = {k: v for k, v in values.items() if k in schema_fields(PlannerParams())}
     with_overrides(PlannerParams(), core)
@@ -120,13 +95,13 @@ def test_every_commented_out_key_of_planner_yaml_is_a_schema_tunable_with_its_de
     start = lines.index('  ros__parameters:') + 1
     # Every commented-out key uncommented where it stands.
     uncommented = lines[:start] + [COMMENTED_KEY.sub(r'\1\2', line) for line in lines[start:]]
-    everything = flatten(yaml.safe_load('\n'.join(uncommented))['planner']['ros__parameters'])
+    everything = flatten(yaml.safe_load('\n'.join(uncommented))['/**']['ros__parameters'])
     set_keys = set_values()
     assert {k: everything[k] for k in set_keys} == set_keys, 'a set key is commented out again'
     values = {k: v for k, v in everything.items() if k not in set_keys}
-    schema = schema_fields(NODE_CORE_DEFAULTS)
+    schema = schema_defaults()
     assert len(values) > 30 and set(values) <= set(schema), sorted(set(values) - set(schema))
-    assert {'safety.slack_penalty', 'safety.stop_radius'} <= set(values)
+    assert {'safety.slack_penalty', 'safety.stop_radius', 'peripheral'} <= set(values)
     wrong = {key: (value, as_ros(*schema[key])) for key, value in values.items()
              if value != as_ros(*schema[key])}
     assert not wrong, f'commented values that are not the defaults (value, default): {wrong}'
@@ -176,11 +151,17 @@ def test_every_planner_node_parameter_has_the_schema_description_and_range(ros_e
 @pytest.mark.ros
 def test_a_node_started_without_planner_yaml_runs_the_values_it_sets(ros_env):
     with in_process_planner(ros_env) as node:
-        values = {k: v for k, v in set_values().items() if k not in NOT_DEFAULTS}
+        values = set_values()
         declared = {k: node.get_parameter(k).value for k in values}
         assert {k: list(v) if isinstance(v, (tuple, list)) else v
                 for k, v in declared.items()} == values
         assert node.core_params.safety.enabled and node.settings.hold_time == 10.0
+        assert node.core_params.max_planning_ms == 80.0 and node.settings.cmd_vel_stamped
+        # and what the file leaves unset or commented out is the schema default too
+        for name, (f, default) in schema_defaults().items():
+            value = node.get_parameter(name).value
+            value = value if isinstance(value, (str, bool, int, float)) else list(value)
+            assert value == as_ros(f, default), name
 
 
 @pytest.mark.ros

@@ -70,9 +70,9 @@ def command_of(msg) -> tuple[float, float]:
 class FakeWorld:
     """Publishes odometry and a human track at 20 Hz, and a goal, like a robot stack."""
 
-    def __init__(self, ros) -> None:
+    def __init__(self, ros, stamped: bool = True) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import Twist
+        from geometry_msgs.msg import Twist, TwistStamped
         from nav_msgs.msg import Path as PathMsg
 
         self.ros = ros
@@ -88,7 +88,9 @@ class FakeWorld:
         self.diagnostics: list[dict[str, str]] = []
         self.odom_pub, self.pose_pub, self.twist_pub, self.goal_pub = \
             robot_stack_publishers(node)
-        node.create_subscription(Twist, 'cmd_vel', self._on_cmd, 10)
+        # the planner's default cmd_vel is TwistStamped (cmd_vel_stamped)
+        node.create_subscription(TwistStamped if stamped else Twist, 'cmd_vel', self._on_cmd,
+                                 10)
         node.create_subscription(PathMsg, 'plan', self.plans.append, 10)
         node.create_subscription(PathMsg, 'human/predicted_path', self.predictions.append, 10)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
@@ -96,7 +98,7 @@ class FakeWorld:
 
     def _on_cmd(self, msg) -> None:
         with self.lock:
-            self.commands.append((time.monotonic(), msg.linear.x, msg.angular.z))
+            self.commands.append((time.monotonic(), *command_of(msg)))
 
     def _on_diag(self, msg) -> None:
         from legible_nav.nodes.conversions import diagnostic_values
@@ -137,7 +139,7 @@ class FakeWorld:
 def test_planner_publishes_bounded_commands_at_its_rate(start_node, ros_node):
     planner = start_node('planner', '--params-file', PLANNER_YAML,
                          '-p', 'cmd_vel_stamped:=false')
-    world = FakeWorld(ros_node)
+    world = FakeWorld(ros_node, stamped=False)
     world.wait_for_planner(planner)
     world.send_goal()
     ros_node.wait_for(lambda: any(v > 0 for _, v, _ in world.commands), 20,

@@ -32,6 +32,14 @@ def test_a_name_that_is_not_a_tunable_is_refused_by_name(name):
      'parameter safety.stop_radius = 2.0 is outside the allowed range [0.0, 1.05]'),
     ({'ego.slack_discount': 0.0},
      'parameter ego.slack_discount = 0.0 is outside the allowed range (0.0, 1.0]'),
+    # a cross-field check names the other field of the section, with its section
+    ({'limits.v_min': 2.0},
+     'parameter limits.v_max = 1.5 is outside the allowed range (2.0, 10.0]'),
+    ({'safety.radius': 0.5},
+     'parameter safety.stop_radius = 0.8 is outside the allowed range [0.0, 0.5]'),
+    # an element of an array, by its index
+    ({'ego.goal_weights': [1.0, -1.0]},
+     'parameter ego.goal_weights[1] = -1.0 is outside the allowed range [0.0, 1000000.0]'),
 ])
 def test_the_dataclasses_refuse_a_change_naming_the_ros_parameter(changes, message):
     with pytest.raises(ValueError) as err:
@@ -70,7 +78,8 @@ def test_node_parameters_split_from_core_tunables_and_restart_ones_are_refused()
     ({'humans': ('/human',)}, "parameter humans / peripheral: bad id '/human'"),
     ({'humans': ('a', 'b'), 'peripheral': ('a',)},
      'parameters humans and peripheral: ids must be unique'),
-    ({'lockstep': True}, 'parameter lockstep = true needs cmd_vel_stamped = true'),
+    ({'lockstep': True, 'cmd_vel_stamped': False},
+     'parameter lockstep = true needs cmd_vel_stamped = true'),
     ({'rate_hz': 0.0}, r'parameter rate_hz = 0.0 is outside the allowed range [0.1, 100.0]'),
     ({'careful_speed': -0.1},
      'parameter careful_speed = -0.1 is outside the allowed range [0.0, 10.0]'),
@@ -79,3 +88,20 @@ def test_node_parameters_are_checked_together(values, message):
     with pytest.raises(ValueError) as err:
         ros_params.PlannerNodeParams(**values)
     assert str(err.value).startswith(message)
+
+
+def test_a_section_built_at_start_up_names_its_cross_field_errors_with_the_section():
+    from legible_nav.core.params import Limits
+    with pytest.raises(ValueError, match=r'^parameter limits\.v_max = 1\.5 is outside'):
+        ros_params.build(Limits, {'v_min': 2.0, 'v_max': 1.5}, 'limits.')
+
+
+def test_the_node_defaults_are_a_robot_s_the_presets_stay_the_paper_s():
+    for method in ('ours', 'oc', 'vibr', 'sfm', 'hj'):
+        defaults = ros_params.node_core_defaults(method)
+        assert defaults.max_planning_ms == ros_params.ROBOT_MAX_PLANNING_MS == 80.0
+        assert defaults.safety.enabled
+    assert ros_params.node_core_defaults('oc').ego == method_preset('oc').ego
+    assert OURS.max_planning_ms == 0.0 and not OURS.safety.enabled
+    node = ros_params.PlannerNodeParams()
+    assert node.cmd_vel_stamped and ros_params.PlannerNodeParams(lockstep=True).lockstep

@@ -14,6 +14,11 @@ def test_without_overrides_the_agents_are_the_scenarios():
     assert robot == HEAD_ON.robot and humans == HEAD_ON.humans
 
 
+def test_an_empty_override_the_parameters_default_is_no_override():
+    robot, humans = overridden_agents(HEAD_ON, [], [], [], [])
+    assert robot == HEAD_ON.robot and humans == HEAD_ON.humans
+
+
 def test_a_robot_start_alone_keeps_the_scenarios_goal():
     robot, humans = overridden_agents(HEAD_ON, [1.0, 2.0, 0.5, 0.3], None, None, None)
     assert robot.start == (1.0, 2.0, 0.5, 0.3) and robot.goal == HEAD_ON.robot.goal
@@ -31,7 +36,6 @@ def test_human_starts_and_goals_make_one_human_per_four_numbers():
 
 @pytest.mark.parametrize('overrides, message', [
     ((None, None, [1.0, 2.0], None), 'parameter human_starts takes 4 numbers per human, got 2'),
-    ((None, None, [], None), 'parameter human_starts takes 4 numbers per human, got 0'),
     ((None, None, [1.0, 2.0, 3.0, 4.0], [1.0]),
      'parameter human_goals takes 2 or 3 numbers for each of the 1 humans, got 1'),
     ((None, None, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], None),

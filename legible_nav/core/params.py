@@ -233,7 +233,9 @@ class SafetyParams:
         doc='the safety behaviour: re-plan against constant-velocity predictions, guard the '
         'command'))
     trigger_radius: float = field(default=0.95, metadata=spec(
-        0.0, 10.0, low_open=True, doc='a plan this close to a prediction is re-solved (m)'))
+        0.0, 10.0, low_open=True, doc="the robot's plan is solved again when it comes this "
+        'close (m, centre to centre) to a constant-velocity prediction of a person within '
+        'check_time'))
     radius: float = field(default=1.05, metadata=spec(
         0.0, 10.0, low_open=True, doc='collision radius of the re-solve: clearance wanted '
         'from the predictions (m)'))

@@ -9,6 +9,7 @@ parameter ends the node at start-up with one message naming it.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import time
@@ -38,6 +39,27 @@ def _range_text(low: float | None, high: float | None, low_open: bool = False,
                       low_open=low_open, high_open=high_open, number_format='g')
 
 
+def _empty_array_value(node: Node, name: str, kind: Parameter.Type, value: Any,
+                       read_only: bool) -> Any:
+    """
+    Give a parameter declared by its array type alone the empty array; return its value.
+
+    rclpy types ``[]`` as a byte array, and a parameter declared with a type and no value has
+    none: a get-parameters request naming it answers with no values at all. So it is declared
+    writable by type, set to the typed empty array, and only then made read only.
+    """
+    if value is None:
+        (result,) = node.set_parameters([Parameter(name, kind, [])])
+        if not result.successful:
+            raise ValueError(f'parameter {name}: {result.reason}')
+        value = []
+    if read_only:
+        descriptor = copy.deepcopy(node.describe_parameter(name))
+        descriptor.read_only = True
+        node.set_descriptor(name, descriptor)
+    return value
+
+
 def declare(node: Node, name: str, default: Any, description: str, *,
             low: float | None = None, high: float | None = None, low_open: bool = False,
             high_open: bool = False, choices: tuple[str, ...] | None = None,
@@ -45,8 +67,9 @@ def declare(node: Node, name: str, default: Any, description: str, *,
     """
     Declare one parameter and return its value; raise ValueError on a bad override.
 
-    A default given as a ``Parameter.Type`` declares the parameter without a value (an
-    optional string array, say); its value is then None unless overridden. A numeric range
+    A default given as an array ``Parameter.Type`` declares an empty array of that type
+    unless overridden (an optional list of ids, say): every parameter has a value, so that
+    ``get_parameters`` (``ros2 param get``/``dump``) answers for all of them. A numeric range
     [low, high] becomes the descriptor's range; for an array it holds for each element and is
     only stated. ROS ranges are closed: with ``low_open``/``high_open`` the descriptor still
     allows the bound itself and only ``additional_constraints`` says "(low, high]"; the
@@ -71,8 +94,12 @@ def declare(node: Node, name: str, default: Any, description: str, *,
         elif isinstance(default, float):
             descriptor.floating_point_range = [FloatingPointRange(
                 from_value=float(max(lo, -1e300)), to_value=float(min(hi, 1e300)), step=0.0)]
+    empty_array = isinstance(default, Parameter.Type)
+    descriptor.read_only = read_only and not empty_array    # read only once it has []
     try:
         value = node.declare_parameter(name, default, descriptor).value
+        if empty_array:
+            value = _empty_array_value(node, name, default, value, read_only)
     except InvalidParameterValueException:
         raise ValueError(f'parameter {name} = {_override(node, name)!r} is outside the '
                          f'allowed range {allowed}') from None

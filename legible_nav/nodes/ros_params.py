@@ -10,6 +10,11 @@ advertised as the closed range with "(0, 1]" in ``additional_constraints`` and r
 the dataclass. A field that may be None (``budget``) takes a negative number for None on
 ROS, so its range starts at ``ROS_NONE``.
 
+The node's defaults are those of the shipped config/planner.yaml (one schema): the core's
+tunables of the method preset as a robot runs them (``node_core_defaults``: the safety
+behaviour on, an 80 ms planning deadline) and the ``PlannerNodeParams`` defaults below
+(cmd_vel as TwistStamped). A node started without the file runs as with it.
+
 A node parameter marked ``READ_ONLY`` cannot change (rclpy refuses), one marked ``RESTART``
 is refused by the node with the reason; every other parameter may change while the node
 runs. A change is validated by building the dataclasses again (ranges and cross-field rules
@@ -21,6 +26,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 from dataclasses import dataclass, field
+import re
 from typing import Any
 
 from legible_nav.core.params import (check_fields, field_spec, method_preset, METHODS,
@@ -37,6 +43,9 @@ ROS_NONE = -1.0
 CHANGE = 'legible_nav.change'
 READ_ONLY = 'read only'          # rclpy refuses a change
 RESTART = 'restart'              # the node refuses a change: it takes effect on a restart
+#: The planning deadline (ms) of a robot: a command every 100 ms at 10 Hz with time to
+#: spare. The paper's presets have none (0), as the offline experiments run them.
+ROBOT_MAX_PLANNING_MS = 80.0
 
 
 def _node_field(default: Any, low: float | None = None, high: float | None = None, *,
@@ -83,8 +92,9 @@ class PlannerNodeParams:
         '(held and forgotten as humans are once older than human_drop_timeout)',
         change=RESTART)
     rate_hz: float = _node_field(10.0, 0.1, 100.0, doc='planning rate (Hz)', change=RESTART)
-    cmd_vel_stamped: bool = _read_only(False, 'publish cmd_vel as TwistStamped (as Nav2 '
-                                       'enable_stamped_cmd_vel) instead of Twist')
+    cmd_vel_stamped: bool = _read_only(True, 'publish cmd_vel as TwistStamped (as Nav2 '
+                                       'enable_stamped_cmd_vel, and as lockstep needs); '
+                                       'false: a plain Twist, as teleop tools publish')
     frame_id: str = _read_only('odom', 'world frame of poses and goals; messages in other '
                                'frames are rejected')
     robot_frame: str = _read_only('base_link', 'frame_id of a stamped cmd_vel')
@@ -116,7 +126,7 @@ def _ros_default(f: dataclasses.Field, value: Any) -> Any:
     if value is None and field_spec(f).optional:
         return ROS_NONE
     if isinstance(value, tuple):
-        if not value:         # an empty array has no type of its own
+        if not value:         # [] has no type of its own: declared by type, as [] (declare)
             return Parameter.Type.STRING_ARRAY if 'str' in str(f.type) else \
                 Parameter.Type.DOUBLE_ARRAY
         return [v if isinstance(v, str) else float(v) for v in value]
@@ -128,19 +138,24 @@ def _ros_default(f: dataclasses.Field, value: Any) -> Any:
 
 def _field_value(f: dataclasses.Field, value: Any) -> Any:
     """Return a ROS parameter value as the field wants it (arrays as tuples)."""
-    if value is None and str(f.type).startswith('tuple'):
-        return ()             # an array declared without a value and not given
     if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
         return tuple(v if isinstance(v, str) else float(v) for v in value)
     return value
 
 
-def _naming_parameters(err: ValueError, keys: Any, prefix: str) -> ValueError:
-    """Return the dataclass's error with its field names (those in keys) as ROS names."""
-    text = str(err)
-    for key in keys:
-        text = text.replace(f'parameter {key} ', f'parameter {prefix}{key} ')
-    return ValueError(text)
+def _naming_parameters(err: ValueError, cls: type, prefix: str) -> ValueError:
+    """
+    Return the dataclass's error with the fields it names as ROS names (section dotted).
+
+    Any field of cls, not only those given: a cross-field check (v_max > v_min) refuses a
+    change of v_min naming v_max, which must read limits.v_max too.
+    """
+    if not prefix:
+        return err
+    names = sorted((re.escape(f.name) for f in dataclasses.fields(cls)), key=len, reverse=True)
+    # 'parameter v_max = ...' and an element's 'parameter goal_weights[0] = ...'
+    pattern = re.compile(rf"\bparameter ({'|'.join(names)})(?=[ \[])")
+    return ValueError(pattern.sub(rf'parameter {prefix}\1', str(err)))
 
 
 def build(cls: type, values: dict[str, Any], prefix: str = '') -> Any:
@@ -148,7 +163,7 @@ def build(cls: type, values: dict[str, Any], prefix: str = '') -> Any:
     try:
         return cls(**none_for_negative(cls, values))
     except ValueError as err:
-        raise _naming_parameters(err, values, prefix) from None
+        raise _naming_parameters(err, cls, prefix) from None
 
 
 def declare_fields(node: Node, params: Any, prefix: str = '', *,
@@ -177,13 +192,24 @@ def declare_fields(node: Node, params: Any, prefix: str = '', *,
     return build(type(params), values, prefix)
 
 
+def node_core_defaults(method: str) -> PlannerParams:
+    """
+    Return the core tunables a planner node with this method declares as its defaults.
+
+    The method's preset as a robot runs it: the safety behaviour on (``robot_facing``;
+    safety.enabled: false turns it off) and a planning deadline of ROBOT_MAX_PLANNING_MS
+    (max_planning_ms: 0.0 turns it off, as lockstep runs do). A method without a core
+    preset (sfm, hj) declares ours'.
+    """
+    preset = robot_facing(method_preset(method if method in METHODS else 'ours'))
+    return dataclasses.replace(preset, max_planning_ms=ROBOT_MAX_PLANNING_MS)
+
+
 def declare_planner_parameters(node: Node) -> tuple[str, PlannerParams, PlannerNodeParams]:
     """Declare ``method``, every core tunable and the node's own parameters; return them."""
     method = declare(node, 'method', 'ours', 'robot method preset', choices=ROBOT_METHODS,
                      read_only=True)
-    # A robot runs with the safety behaviour on (safety.enabled: false turns it off).
-    preset = robot_facing(method_preset(method if method in METHODS else 'ours'))
-    core = declare_fields(node, preset)
+    core = declare_fields(node, node_core_defaults(method))
     return method, core, declare_fields(node, PlannerNodeParams())
 
 
@@ -213,7 +239,7 @@ def updated(current: Any, changes: dict[str, Any]) -> Any:
                 top[section] = dataclasses.replace(holder, **none_for_negative(type(holder),
                                                                                values))
             except ValueError as err:
-                raise _naming_parameters(err, values, f'{section}.') from None
+                raise _naming_parameters(err, type(holder), f'{section}.') from None
         return dataclasses.replace(current, **none_for_negative(type(current), top))
     except TypeError as err:      # a wrong kind of value the descriptors let through
         raise ValueError(f'parameters {sorted(changes)}: {err}') from None

@@ -107,8 +107,8 @@ def declare_settings(node: Node) -> SimulatorSettings:
     human_ids = human_topic_ids(declare(
         node, 'humans', Parameter.Type.STRING_ARRAY, 'topic prefixes of the humans; default '
         "'human' for one, else human_0, human_1, ...", read_only=True), n_h)
-    cmd_vel_stamped = declare(node, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped (else '
-                              'Twist)', read_only=True)
+    cmd_vel_stamped = declare(node, 'cmd_vel_stamped', True, 'cmd_vel is TwistStamped (else '
+                              'Twist); lockstep needs it', read_only=True)
     if mode == 'lockstep' and not cmd_vel_stamped:
         raise ValueError('parameter mode = lockstep needs cmd_vel_stamped = true: each '
                          'command is matched to its state by the stamp')
@@ -131,7 +131,7 @@ def declare_settings(node: Node) -> SimulatorSettings:
             node, 'wait_for_topics', Parameter.Type.STRING_ARRAY, 'lockstep: also start only '
             'once each of these topics has a subscriber other than this node (a recorder of '
             "the planner's topics, say)", read_only=True) or []),
-        start_delay=declare(node, 'start_delay', 0.5, 'lockstep: wait this long (s) after the '
+        start_delay=declare(node, 'start_delay', 1.0, 'lockstep: wait this long (s) after the '
                             'subscribers appeared, so that every endpoint has matched',
                             low=0.0, high=60.0),
         exit_when_done=declare(node, 'exit_when_done', False, 'exit when the episode ends'),

@@ -61,11 +61,15 @@ def overridden_agents(scenario: Scenario, robot_start: Sequence[float] | None,
                       human_goals: Sequence[float] | None,
                       ) -> tuple[AgentSpec, tuple[AgentSpec, ...]]:
     """
-    Return the scenario's robot and humans with the starts and goals given instead (or None).
+    Return the scenario's robot and humans with the starts and goals given instead.
 
     A human start takes 4 numbers [x, y, theta, v], a goal 2 or 3 (with heading), the
-    humans' one after the other; what is not given stays the scenario's.
+    humans' one after the other; what is not given (None or empty, the parameters'
+    default) stays the scenario's.
     """
+    robot_start, robot_goal, human_starts, human_goals = (
+        None if values is None or len(values) == 0 else values
+        for values in (robot_start, robot_goal, human_starts, human_goals))
     robot = scenario.robot
     if robot_start is not None or robot_goal is not None:
         start = list(robot_start) if robot_start is not None else list(robot.start)
