@@ -1,6 +1,7 @@
 """The viewer: headless frames that show the agents, and keyboard driving of the human."""
 
 import math
+from pathlib import Path
 import time
 
 import numpy as np
@@ -28,7 +29,8 @@ def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp
 
     frames = tmp_path / 'frames'
     viewer = start_node('viewer', '-p', 'headless:=true', '-p', f'frames_dir:={frames}',
-                        '-p', 'view:=[-1.0, 11.0, -3.0, 3.0]', '-p', 'frame_rate:=10.0')
+                        '-p', 'view:=[-1.0, 11.0, -3.0, 3.0]', '-p', 'frame_rate:=10.0',
+                        '-p', 'save_rate:=10.0')
     node = ros_node.node
     odom = node.create_publisher(Odometry, 'odom', 10)
     human = node.create_publisher(PoseStamped, 'human/pose', 10)
@@ -62,6 +64,34 @@ def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp
     assert abs(robot_disc[:, 0].mean() - human_disc[:, 0].mean()) < 5
     assert len(_pixels_near(image, conv.ROBOT_COLOR)) > 50      # plan, heading, goal star
     assert viewer.running
+
+
+def _frames(directory: Path) -> list[Path]:
+    return sorted(directory.glob('frame_*.png'))
+
+
+def test_headless_frames_are_bounded_by_save_rate_and_max_frames(start_node, tmp_path):
+    # Defaults: 1 frame per second, at most MAX_FRAMES; and a small explicit cap.
+    default_dir, capped_dir = tmp_path / 'default', tmp_path / 'capped'
+    default = start_node('viewer', '-p', 'headless:=true', '-p', f'frames_dir:={default_dir}')
+    capped = start_node('viewer', '-p', 'headless:=true', '-p', f'frames_dir:={capped_dir}',
+                        '-p', 'save_rate:=4.0', '-p', 'max_frames:=3')
+    capped.wait_for_output(r'3 frames written \(max_frames\): writing no more', 30)
+    default.wait_for_output(r'headless', 30)
+    started = time.monotonic()
+    first = len(_frames(default_dir))
+    time.sleep(2.5)
+    during = time.monotonic() - started
+    # Redrawn at frame_rate 10 Hz, written at 1 Hz: at most one frame per second passed.
+    assert len(_frames(default_dir)) - first <= during + 1, default.output()
+    assert len(_frames(capped_dir)) == 3 and capped.running, capped.output()
+    stamps = [f.stat().st_mtime for f in _frames(capped_dir)]
+    assert min(b - a for a, b in zip(stamps, stamps[1:])) > 0.15      # 4 per s, not 10
+    for viewer in (default, capped):
+        log = viewer.output()
+        assert 'no keyboard: no display' in log and 'keys drive' not in log, log
+    assert '(1 per s, at most 3600)' in default.output()
+    assert '(4 per s, at most 3)' in capped.output()
 
 
 def test_keys_drive_the_human_with_one_twist_per_press(ros_env, ros_node):

@@ -506,7 +506,7 @@ class PlannerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``planner``."""
-    return run_node(PlannerNode, args)
+    return run_node(PlannerNode, args, declare_planner_parameters)
 
 
 if __name__ == '__main__':

@@ -117,29 +117,51 @@ class _Recording:
     durability: DurabilityPolicy
 
 
+@dataclass(frozen=True)
+class RecorderSettings:
+    """Every parameter of the recorder, checked (built by ``declare_settings``)."""
+
+    topics: tuple[str, ...]        # as given: the node resolves them
+    output: str                    # '' = default_output()
+    discovery_period: float
+    flush_period: float
+    queue_depth: int
+
+
+def declare_settings(node: Node) -> RecorderSettings:
+    """Declare every parameter of the recorder, one after the other, and check each."""
+    topics = declare(node, 'topics', list(DEFAULT_TOPICS),
+                     'topics to record; relative names resolve in the node namespace')
+    output = declare(node, 'output', '',
+                     "bag directory to create (empty: 'bags/run_<UTC time>')")
+    discovery_period = declare(node, 'discovery_period', 0.5,
+                               'seconds between looks for new publishers', low=0.0, high=60.0,
+                               low_open=True)
+    check_range('discovery_period', discovery_period, 0.0, 60.0, low_open=True,
+                number_format='g')
+    flush_period = declare(node, 'flush_period', DEFAULT_FLUSH_PERIOD_S,
+                           'seconds of data a crash may lose at most', low=0.0, high=600.0,
+                           low_open=True)
+    check_range('flush_period', flush_period, 0.0, 600.0, low_open=True, number_format='g')
+    queue_depth = declare(node, 'queue_depth', 100, 'subscription queue per topic (messages)',
+                          low=1, high=100000)
+    if not topics or not all(isinstance(t, str) and t for t in topics):
+        raise ValueError(f'parameter topics = {list(topics or [])!r}: list at least one '
+                         'topic name')
+    return RecorderSettings(tuple(topics), output, discovery_period, flush_period,
+                            queue_depth)
+
+
 class RecorderNode(Node):
     """Subscribe to the listed topics as they appear and write them to a rosbag2 directory."""
 
     def __init__(self) -> None:
         super().__init__('recorder')
-        topics = declare(self, 'topics', list(DEFAULT_TOPICS),
-                         'topics to record; relative names resolve in the node namespace')
-        output = declare(self, 'output', '',
-                         "bag directory to create (empty: 'bags/run_<UTC time>')")
-        self.discovery_period = declare(self, 'discovery_period', 0.5,
-                                        'seconds between looks for new publishers',
-                                        low=0.0, high=60.0)
-        check_range('discovery_period', self.discovery_period, 0.0, 60.0, low_open=True,
-                    number_format='g')
-        flush_period = declare(self, 'flush_period', DEFAULT_FLUSH_PERIOD_S,
-                               'seconds of data a crash may lose at most',
-                               low=0.0, high=600.0)
-        check_range('flush_period', flush_period, 0.0, 600.0, low_open=True, number_format='g')
-        self.queue_depth = declare(self, 'queue_depth', 100,
-                                   'subscription queue per topic (messages)', low=1, high=100000)
-        if not topics or not all(isinstance(t, str) and t for t in topics):
-            raise ValueError(f'parameter topics = {list(topics or [])!r}: list at least one '
-                             'topic name')
+        settings = declare_settings(self)
+        topics, output = settings.topics, settings.output
+        self.discovery_period = settings.discovery_period
+        flush_period = settings.flush_period
+        self.queue_depth = settings.queue_depth
         self.topics: list[str] = []
         for name in topics:
             try:
@@ -282,7 +304,7 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``recorder``."""
-    return run_node(RecorderNode, args)
+    return run_node(RecorderNode, args, declare_settings)
 
 
 if __name__ == '__main__':

@@ -11,11 +11,17 @@ The node drives ``legible_nav.sim.world.World``, the same object the in-process
 
 Two modes:
 - ``realtime``: a wall-clock timer steps every ``dt``; the robot uses the latest command
-  (braking when none arrived for ``cmd_timeout``); for a human in the loop.
+  (braking when none arrived for ``cmd_timeout``); for a human in the loop. States are
+  stamped with the wall clock; with ``publish_clock`` /clock carries each state's stamp,
+  every step, so nodes with ``use_sim_time`` run on it.
 - ``lockstep``: publish the state stamped k dt (and /clock), wait for the TwistStamped whose
   stamp is that state's (the planner's ``lockstep`` mode), then step. Nothing depends on
   timing, so the run is exactly reproducible; a lost message is recovered by re-publishing
   the same state after ``lockstep_timeout``.
+
+The goals (``goal_pose``, ``<id>/goal_pose``) are latched (transient local) and published
+again whenever a new subscription matches (at once, then ``GOAL_REPEATS_S`` later), so a
+volatile subscription -- one that also hears RViz's goals -- gets them too.
 
 When the episode ends (``duration``, or every agent at its goal) the node logs the metrics
 (``evaluation.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
@@ -60,6 +66,12 @@ from std_msgs.msg import String
 
 
 NODE_NAME = 'simulator'
+#: After a new subscription to a goal topic matched, the goal is published again this long
+#: (s) later, each: a volatile subscription gets only what is published once it matched on
+#: its side too, which may be a little after the publisher saw it.
+GOAL_REPEATS_S = (0.0, 1.0, 2.0)
+#: How often (s) the goal publishers are looked at for new subscriptions.
+GOAL_CHECK_PERIOD_S = 0.2
 #: The start and goal overrides of the scenario's agents: parameter name and description.
 AGENT_OVERRIDES = (
     ('robot_start', 'override of the robot start [x, y, theta, v]'),
@@ -109,11 +121,8 @@ def declare_settings(node: Node) -> SimulatorSettings:
         "'human' for one, else human_0, human_1, ...", read_only=True), n_h)
     cmd_vel_stamped = declare(node, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped (else '
                               'Twist)', read_only=True)
-    if mode == 'lockstep' and not cmd_vel_stamped:
-        raise ValueError('parameter mode = lockstep needs cmd_vel_stamped = true: each '
-                         'command is matched to its state by the stamp')
     # Keyword arguments are evaluated in order: the parameters are declared as listed.
-    return SimulatorSettings(
+    settings = SimulatorSettings(
         mode=mode, scenario=scenario, never_end=never_end, dt=dt, models=models, seed=seed,
         noise=noise, limits=limits, human_ids=human_ids, cmd_vel_stamped=cmd_vel_stamped,
         frame_id=declare(node, 'frame_id', 'odom', 'world frame', read_only=True),
@@ -141,7 +150,15 @@ def declare_settings(node: Node) -> SimulatorSettings:
                              "planner's, from /diagnostics"),
         diagnostics_timeout=declare(node, 'diagnostics_timeout', 2.0, 'at the end, wait this '
                                     "long (s) for the planner's /diagnostics (planning times, "
-                                    'fallbacks)', low=0.0, high=60.0))
+                                    'fallbacks)', low=0.0, high=60.0),
+        publish_clock=declare(node, 'publish_clock', False, 'realtime: also publish /clock '
+                              '(the time of each state, every step), for nodes with '
+                              'use_sim_time; lockstep always publishes it', read_only=True))
+    # Checked once everything is declared, so that --help lists every parameter.
+    if mode == 'lockstep' and not cmd_vel_stamped:
+        raise ValueError('parameter mode = lockstep needs cmd_vel_stamped = true: each '
+                         'command is matched to its state by the stamp')
+    return settings
 
 
 class SimulatorNode(Node):
@@ -150,6 +167,9 @@ class SimulatorNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         self.settings = s = declare_settings(self)
+        if s.publish_clock and self.get_parameter('use_sim_time').value:
+            raise ValueError('parameter publish_clock = true needs use_sim_time = false: the '
+                             'simulator is the clock')
         self.world = World(s.scenario, s.models, seed=s.seed, noise=s.noise, limits=s.limits,
                            dt=s.dt)
         if s.never_end:
@@ -173,8 +193,13 @@ class SimulatorNode(Node):
         self.metrics: dict[str, Any] | None = None
         self.exit_code: int | None = None
         self._throttle = Throttle(5.0)
-        self._publish_goals()
+        self._goal_messages = self._goal_messages_to_publish()
+        self._goal_matched = [0] * len(self._goal_messages)
+        self._goal_due: list[list[float]] = [[] for _ in self._goal_messages]
+        for publisher, message in self._goal_messages:
+            publisher.publish(message)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(GOAL_CHECK_PERIOD_S, self._republish_goals, clock=wall)
         if s.mode == 'lockstep':
             self.create_timer(0.01, self._lockstep_tick, clock=wall)
         else:
@@ -185,14 +210,14 @@ class SimulatorNode(Node):
             f'steps of {s.dt:g} s')
 
     def _create_publishers(self) -> None:
-        """Publish the states, goals and metrics (and /clock in lockstep)."""
+        """Publish the states, goals and metrics (and /clock in lockstep or if asked)."""
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.odom_pub = self.create_publisher(Odometry, 'odom', 10)
         self.goal_pub = self.create_publisher(PoseStamped, 'goal_pose', latched)
         self.metrics_pub = self.create_publisher(String, 'episode/metrics', latched)
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) \
-            if self.settings.mode == 'lockstep' else None
+            if self.settings.mode == 'lockstep' or self.settings.publish_clock else None
         self.agent_pubs = {}
         for name in [*self.settings.human_ids, *self.settings.peripheral_ids]:
             self.agent_pubs[name] = (
@@ -301,7 +326,11 @@ class SimulatorNode(Node):
             self._publish_state()
             return
         if self.phase != 'stepping':
-            return        # done: the last state stays the last one recorded
+            # Done: the last state stays the last one recorded; the time goes on, so that
+            # nodes on /clock see the states age.
+            if self.clock_pub is not None:
+                self.clock_pub.publish(ClockMsg(clock=self.get_clock().now().to_msg()))
+            return
         self.pending_humans = None
         self._prepare_humans()
         timeout = self.settings.cmd_timeout
@@ -346,12 +375,28 @@ class SimulatorNode(Node):
             self._prepare_humans()
 
     # ------------------------------------------------------------ outputs
-    def _publish_goals(self) -> None:
+    def _goal_messages_to_publish(self) -> list[tuple[Any, PoseStamped]]:
+        """Return (publisher, goal message) of the robot and of every human."""
         stamp, frame_id = conv.ns_to_stamp(0), self.settings.frame_id
-        self.goal_pub.publish(conv.goal_to_pose(self.world.robot_goal, stamp, frame_id))
+        goals = [(self.goal_pub, conv.goal_to_pose(self.world.robot_goal, stamp, frame_id))]
         for i, name in enumerate(self.settings.human_ids):
-            self.agent_pubs[name][3].publish(conv.goal_to_pose(self.world.human_goals[i],
-                                                               stamp, frame_id))
+            goals.append((self.agent_pubs[name][3],
+                          conv.goal_to_pose(self.world.human_goals[i], stamp, frame_id)))
+        return goals
+
+    @quiet_after_shutdown
+    def _republish_goals(self) -> None:
+        """Publish a goal again after a new subscription to it matched (GOAL_REPEATS_S)."""
+        now = time.monotonic()
+        for k, (publisher, message) in enumerate(self._goal_messages):
+            matched = publisher.get_subscription_count()
+            if matched > self._goal_matched[k]:
+                self._goal_due[k] = [now + delay for delay in GOAL_REPEATS_S]
+            self._goal_matched[k] = matched
+            due = self._goal_due[k]
+            if due and due[0] <= now:
+                publisher.publish(message)
+                self._goal_due[k] = [t for t in due if t > now]
 
     def _publish_state(self, repeat: bool = False) -> None:
         world, s = self.world, self.settings
@@ -361,6 +406,8 @@ class SimulatorNode(Node):
             self.awaiting = stamp_ns
         else:
             stamp_ns = self.get_clock().now().nanoseconds
+            if self.clock_pub is not None:
+                self.clock_pub.publish(ClockMsg(clock=conv.ns_to_stamp(stamp_ns)))
         stamp = conv.ns_to_stamp(stamp_ns)
         self.published_at = time.monotonic()
         self.odom_pub.publish(conv.state_to_odometry(world.robot, stamp, s.frame_id,
@@ -423,7 +470,7 @@ class SimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``simulator``."""
-    return run_node(SimulatorNode, args)
+    return run_node(SimulatorNode, args, declare_settings)
 
 
 if __name__ == '__main__':

@@ -48,6 +48,7 @@ class SimulatorSettings:
     metrics_file: str
     method_label: str
     diagnostics_timeout: float
+    publish_clock: bool = False    # realtime: publish /clock (lockstep always does)
 
     @property
     def peripheral_ids(self) -> list[str]:

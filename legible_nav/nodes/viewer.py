@@ -11,8 +11,10 @@ up/w faster, down/s slower, left/a turn left, right/d turn right, space/x stop.
 
 With a display the view is a matplotlib window, whose events are pumped from a ROS timer
 (so the node spins in the main thread like every other node). Headless (``headless: true``,
-no display, or ``MPLBACKEND=Agg``) it renders offscreen and writes PNG frames to
-``frames_dir``, for tests and for making a video.
+no display, or ``MPLBACKEND=Agg``) it renders offscreen -- no window, so no keyboard -- and
+writes PNG frames to ``frames_dir``, for tests and for making a video: ``save_rate`` frames
+per second (1 by default; the view is redrawn at ``frame_rate``), at most ``max_frames``
+(3600 by default, an hour at 1 per second, about 0.1 GB; 0 = no cap).
 
 The parameters are declared in ``declare_settings``; ``viewer_settings`` (without ROS or
 matplotlib) checks them, turns key presses into commands and chooses the area shown.
@@ -26,6 +28,7 @@ import math
 import os
 from pathlib import Path
 import threading
+import time
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped, Twist
@@ -46,6 +49,9 @@ NODE_NAME = 'viewer'
 NON_INTERACTIVE = ('agg', 'cairo', 'pdf', 'pgf', 'ps', 'svg', 'template')
 TRAIL_LENGTH = 2000
 KEY_HELP = 'keys: w/s or up/down speed, a/d or left/right turn, space stop'
+NO_KEYBOARD = 'no keyboard: no display'
+#: Default of max_frames: an hour of frames at the default save_rate (1 per second).
+MAX_FRAMES = 3600
 
 
 def display_available() -> bool:
@@ -68,8 +74,8 @@ def declare_settings(node: Node) -> ViewerSettings:
                            read_only=True),
         frame_rate=declare(node, 'frame_rate', 10.0, 'redraws per second', low=0.1, high=60.0,
                            read_only=True),
-        max_frames=declare(node, 'max_frames', 0, 'frames to write; 0 = unlimited', low=0,
-                           high=10**7, read_only=True),
+        max_frames=declare(node, 'max_frames', MAX_FRAMES, 'PNG frames to write to frames_dir '
+                           'at most; 0 = no limit', low=0, high=10**7, read_only=True),
         exit_after_frames=declare(node, 'exit_after_frames', False, 'exit once max_frames '
                                   'frames are written', read_only=True),
         view=declare(node, 'view', [0.0, 0.0, 0.0, 0.0], 'shown area [xmin, xmax, ymin, ymax] '
@@ -83,7 +89,10 @@ def declare_settings(node: Node) -> ViewerSettings:
         max_speed=declare(node, 'max_speed', 1.5, 'keyboard speed limit (m/s)', low=0.0,
                           high=10.0),
         max_turn=declare(node, 'max_turn', 1.0, 'keyboard turn-rate limit (rad/s)', low=0.0,
-                         high=10.0))
+                         high=10.0),
+        save_rate=declare(node, 'save_rate', 1.0, 'PNG frames written to frames_dir per second '
+                          '(at most one per redraw, frame_rate)', low=0.0, high=60.0,
+                          low_open=True, read_only=True))
 
 
 class ViewerNode(Node):
@@ -111,6 +120,7 @@ class ViewerNode(Node):
         self.metrics_text = ''
         self.command = (0.0, 0.0)
         self.frames_written = 0
+        self._last_saved: float | None = None       # monotonic s of the last frame written
         self.exit_code: int | None = None
         self._closed = False
 
@@ -120,10 +130,13 @@ class ViewerNode(Node):
 
         self._build_figure()
         self.create_timer(1.0 / s.frame_rate, self._on_frame)
-        self.get_logger().info(
-            f"{'headless' if self.headless else 'window'}"
-            f"{f', frames to {s.frames_dir}' if s.frames_dir else ''}; humans "
-            f"{list(s.human_ids)}; keys drive {s.teleop_human or 'nobody'}")
+        frames = ''
+        if s.frames_dir:
+            cap = f'at most {s.max_frames}' if s.max_frames else 'no limit'
+            frames = f', frames to {s.frames_dir} ({s.save_rate:g} per s, {cap})'
+        keys = NO_KEYBOARD if self.headless else f"keys drive {s.teleop_human or 'nobody'}"
+        self.get_logger().info(f"{'headless' if self.headless else 'window'}{frames}; humans "
+                               f'{list(s.human_ids)}; {keys}')
 
     def _choose_backend(self) -> bool:
         """Render offscreen when asked or without a display; tell whether it is headless."""
@@ -316,7 +329,8 @@ class ViewerNode(Node):
         lines = [f'planner: {status}']
         if self.teleop_pub is not None:
             lines.append(f'{self.settings.teleop_human}: v {self.command[0]:.2f} m/s, omega '
-                         f'{self.command[1]:.2f} rad/s; {KEY_HELP}')
+                         f'{self.command[1]:.2f} rad/s; '
+                         f'{NO_KEYBOARD if self.headless else KEY_HELP}')
         if metrics:
             lines.append(metrics)
         self.status_art.set_text('\n'.join(lines))
@@ -334,14 +348,30 @@ class ViewerNode(Node):
             self.fig.canvas.draw_idle()
             self.fig.canvas.flush_events()    # delivers key presses to on_key
         s = self.settings
-        if s.frames_dir and (s.max_frames == 0 or self.frames_written < s.max_frames):
+        if s.frames_dir and self._frame_due():
             path = Path(s.frames_dir) / f'frame_{self.frames_written:05d}.png'
             self.fig.savefig(path)
             self.frames_written += 1
+            if self.frames_written == s.max_frames and not s.exit_after_frames:
+                self.get_logger().info(f'{s.max_frames} frames written (max_frames): writing '
+                                       'no more')
         if s.exit_after_frames and s.max_frames and self.frames_written >= s.max_frames:
             self.get_logger().info(f'{self.frames_written} frames written: exiting')
             self.exit_code = 0
             raise SystemExit(0)
+
+    def _frame_due(self) -> bool:
+        """Tell whether a PNG frame is to be written now (save_rate, max_frames)."""
+        s = self.settings
+        if s.max_frames and self.frames_written >= s.max_frames:
+            return False
+        now = time.monotonic()
+        # Half a redraw of slack: at save_rate = frame_rate every redraw is written.
+        if self._last_saved is not None and \
+                now - self._last_saved < 1.0 / s.save_rate - 0.5 / s.frame_rate:
+            return False
+        self._last_saved = now
+        return True
 
     def _on_close(self) -> None:
         self.get_logger().info('window closed: exiting')
@@ -358,7 +388,7 @@ class ViewerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``viewer``."""
-    return run_node(ViewerNode, args)
+    return run_node(ViewerNode, args, declare_settings)
 
 
 if __name__ == '__main__':

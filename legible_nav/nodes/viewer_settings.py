@@ -32,6 +32,7 @@ class ViewerSettings:
     turn_step: float
     max_speed: float
     max_turn: float
+    save_rate: float = 1.0          # PNG frames written per second (at most frame_rate)
 
     def __post_init__(self) -> None:
         view = self.view
