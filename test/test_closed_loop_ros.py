@@ -114,8 +114,9 @@ def test_lockstep_ros_episode_repeats_the_in_process_episode(start_node, ros_env
                  '/cmd_vel', '/plan', '/human/predicted_path', '/markers']
     for topic in per_state:          # the initial state and one per step, each answered
         assert counts.get(topic) == STEPS + 1, (topic, counts)
-    for topic in ('/goal_pose', '/human/goal_pose', '/episode/metrics'):
-        assert counts.get(topic) == 1, (topic, counts)
+    assert counts.get('/episode/metrics') == 1, counts
+    for topic in ('/goal_pose', '/human/goal_pose'):   # re-sent for volatile subscriptions
+        assert counts.get(topic, 0) >= 1, (topic, counts)
     assert counts.get('/diagnostics', 0) >= 1
     odom = np.array(decoded['odom'])
     assert np.array_equal(odom[:, 0] * 10**9 + odom[:, 1], np.arange(STEPS + 1) * 10**8)

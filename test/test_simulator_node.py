@@ -146,8 +146,62 @@ def test_lockstep_steps_once_per_matching_stamped_command(start_node, ros_node, 
     assert json.loads(published[-1]) == metrics
 
 
+def test_realtime_publish_clock_runs_a_planner_on_simulated_time(start_node, ros_node):
+    from geometry_msgs.msg import Twist
+    from legible_nav.nodes import conversions as conv
+    from rosgraph_msgs.msg import Clock
+
+    clocks: list[int] = []
+    commands: list[float] = []
+    node = ros_node.node
+    node.create_subscription(Clock, '/clock',
+                             lambda m: clocks.append(conv.stamp_to_ns(m.clock)), 50)
+    node.create_subscription(Twist, 'cmd_vel', lambda m: commands.append(m.linear.x), 50)
+    rec = Recorder(ros_node, ['odom'])
+    sim = start_node('simulator', '-p', 'mode:=realtime', '-p', 'publish_clock:=true',
+                     '-p', 'human_mode:=constant_velocity', '-p', 'duration:=0.0')
+    planner = start_node('planner', '-p', 'use_sim_time:=true')
+    # Without /clock a node on simulated time never runs its timers: no command at all.
+    ros_node.wait_for(lambda: len(commands) >= 10 and max(commands) > 0.05 and
+                      len(clocks) >= 10, 60,
+                      f'moving commands from the planner on /clock:\n{planner.output()}\n'
+                      f'{sim.output()}')
+    got = list(clocks)
+    assert len(got) >= 10 and all(b > a for a, b in zip(got, got[1:])), got[:20]
+    assert got[-1] - got[0] > 0.5e9                     # it advances, every step
+    # Each state's stamp is a /clock time (of those heard since the first /clock).
+    stamps = {stamp for stamp, _, _ in rec.get('odom') if got[0] <= stamp <= got[-1]}
+    assert stamps and stamps <= set(got)
+    assert sim.running and planner.running
+
+
+def test_goals_reach_a_volatile_subscription_made_after_the_simulator_started(start_node,
+                                                                              ros_node):
+    from geometry_msgs.msg import PoseStamped
+    from legible_nav.nodes import conversions as conv
+    from legible_nav.sim.scenarios import parse_scenario
+
+    sim = start_node('simulator', '-p', 'mode:=realtime', '-p', 'duration:=0.0',
+                     '-p', 'human_mode:=constant_velocity')
+    rec = Recorder(ros_node, ['odom'])
+    ros_node.wait_for(lambda: rec.get('odom'), 30, f'the simulator:\n{sim.output()}')
+    time.sleep(1.0)        # well after its first (latched) goal went out
+    goals: dict[str, list] = {'goal_pose': [], 'human/goal_pose': []}
+    for topic, got in goals.items():
+        # Volatile (depth 10): what a subscription hearing RViz's goals too uses.
+        ros_node.node.create_subscription(
+            PoseStamped, topic, lambda m, got=got: got.append(conv.goal_from_pose(m, 'odom')),
+            10)
+    ros_node.wait_for(lambda: all(goals.values()), 10, 'the goals on volatile subscriptions')
+    scenario = parse_scenario('head-on:0')
+    assert np.allclose(goals['goal_pose'][0][:2], scenario.robot.goal[:2])
+    assert np.allclose(goals['human/goal_pose'][0][:2], scenario.humans[0].goal[:2])
+
+
 @pytest.mark.parametrize('args, expected', [
     (['-p', 'human_mode:=dancing'], r"parameter human_mode = 'dancing': unknown mode"),
+    (['-p', 'mode:=realtime', '-p', 'publish_clock:=true', '-p', 'use_sim_time:=true'],
+     r'parameter publish_clock = true needs use_sim_time = false'),
     (['-p', 'mode:=lockstep', '-p', 'cmd_vel_stamped:=false'],
      r'parameter mode = lockstep needs cmd_vel_stamped = true'),
     (['-p', 'scenario:=head-on:500'], r"parameter scenario = 'head-on:500'"),

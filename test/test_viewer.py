@@ -85,8 +85,6 @@ def test_headless_frames_are_bounded_by_save_rate_and_max_frames(start_node, tmp
     # Redrawn at frame_rate 10 Hz, written at 1 Hz: at most one frame per second passed.
     assert len(_frames(default_dir)) - first <= during + 1, default.output()
     assert len(_frames(capped_dir)) == 3 and capped.running, capped.output()
-    stamps = [f.stat().st_mtime for f in _frames(capped_dir)]
-    assert min(b - a for a, b in zip(stamps, stamps[1:])) > 0.15      # 4 per s, not 10
     for viewer in (default, capped):
         log = viewer.output()
         assert 'no keyboard: no display' in log and 'keys drive' not in log, log

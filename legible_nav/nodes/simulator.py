@@ -20,8 +20,10 @@ Two modes:
   the same state after ``lockstep_timeout``.
 
 The goals (``goal_pose``, ``<id>/goal_pose``) are latched (transient local) and published
-again whenever a new subscription matches (at once, then ``GOAL_REPEATS_S`` later), so a
-volatile subscription -- one that also hears RViz's goals -- gets them too.
+again whenever a new volatile subscription appears (at once, then ``GOAL_REPEATS_S``
+later), so a volatile subscription -- one that also hears RViz's goals -- gets them too.
+In lockstep that happens only before the first step, which waits for it: a lockstep
+planner answers every input again, so goals during the run would add commands.
 
 When the episode ends (``duration``, or every agent at its goal) the node logs the metrics
 (``evaluation.metrics.episode_metrics`` of ``World.result``, the ``episode --json`` schema),
@@ -66,10 +68,10 @@ from std_msgs.msg import String
 
 
 NODE_NAME = 'simulator'
-#: After a new subscription to a goal topic matched, the goal is published again this long
-#: (s) later, each: a volatile subscription gets only what is published once it matched on
-#: its side too, which may be a little after the publisher saw it.
-GOAL_REPEATS_S = (0.0, 1.0, 2.0)
+#: After a new volatile subscription to a goal topic appeared, the goal is published again
+#: this long (s) later, each: a volatile subscription gets only what is published once it
+#: matched on its side too, which may be a little after the publisher saw it.
+GOAL_REPEATS_S = (0.0, 0.5, 1.0)
 #: How often (s) the goal publishers are looked at for new subscriptions.
 GOAL_CHECK_PERIOD_S = 0.2
 #: The start and goal overrides of the scenario's agents: parameter name and description.
@@ -194,7 +196,7 @@ class SimulatorNode(Node):
         self.exit_code: int | None = None
         self._throttle = Throttle(5.0)
         self._goal_messages = self._goal_messages_to_publish()
-        self._goal_matched = [0] * len(self._goal_messages)
+        self._goal_volatile = [0] * len(self._goal_messages)
         self._goal_due: list[list[float]] = [[] for _ in self._goal_messages]
         for publisher, message in self._goal_messages:
             publisher.publish(message)
@@ -290,7 +292,8 @@ class SimulatorNode(Node):
             subs = self.odom_pub.get_subscription_count()
             pubs = self.count_publishers(self.resolve_topic_name('cmd_vel'))
             unheard = [t for t in self.settings.wait_for_topics if not self._other_subscribers(t)]
-            if subs < self.settings.wait_for_subscribers or pubs < 1 or unheard:
+            goals_due = any(self._goal_due)
+            if subs < self.settings.wait_for_subscribers or pubs < 1 or unheard or goals_due:
                 self.phase_since = now
                 if unheard and self._throttle.ready('unheard'):
                     self.get_logger().info(f'waiting for subscribers of {unheard}')
@@ -386,13 +389,18 @@ class SimulatorNode(Node):
 
     @quiet_after_shutdown
     def _republish_goals(self) -> None:
-        """Publish a goal again after a new subscription to it matched (GOAL_REPEATS_S)."""
+        """Publish a goal again after a new volatile subscription appeared (GOAL_REPEATS_S)."""
+        if self.settings.mode == 'lockstep' and self.phase != 'starting':
+            return
         now = time.monotonic()
         for k, (publisher, message) in enumerate(self._goal_messages):
-            matched = publisher.get_subscription_count()
-            if matched > self._goal_matched[k]:
+            # A transient-local subscription got the latched goal already.
+            infos = self.get_subscriptions_info_by_topic(publisher.topic_name)
+            volatile = sum(1 for info in infos
+                           if info.qos_profile.durability == DurabilityPolicy.VOLATILE)
+            if volatile > self._goal_volatile[k]:
                 self._goal_due[k] = [now + delay for delay in GOAL_REPEATS_S]
-            self._goal_matched[k] = matched
+            self._goal_volatile[k] = volatile
             due = self._goal_due[k]
             if due and due[0] <= now:
                 publisher.publish(message)
