@@ -40,6 +40,7 @@ import time
 from types import FrameType
 from typing import Any
 
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -162,6 +163,24 @@ class ParameterListing:
             getattr(descriptor, 'additional_constraints', '') or '',
             bool(getattr(descriptor, 'read_only', False))))
         return parameter
+
+    def set_parameters(self, parameters: Sequence[Parameter]) -> list[SetParametersResult]:
+        """Record the values set after a declaration (an empty array's [], say)."""
+        for parameter in parameters:
+            info = self._info(parameter.name)
+            info.default = parameter.value
+        return [SetParametersResult(successful=True) for _ in parameters]
+
+    def describe_parameter(self, name: str) -> ParameterDescriptor:
+        """Return a descriptor with the recorded read-only flag."""
+        return ParameterDescriptor(name=name, read_only=self._info(name).read_only)
+
+    def set_descriptor(self, name: str, descriptor: ParameterDescriptor) -> None:
+        """Record a descriptor changed after the declaration (made read only, say)."""
+        self._info(name).read_only = bool(descriptor.read_only)
+
+    def _info(self, name: str) -> ParameterInfo:
+        return next(info for info in self.parameters if info.name == name)
 
     def resolve_topic_name(self, name: str) -> str:
         """Return the name as given (no namespace: nothing is resolved for a listing)."""
