@@ -37,6 +37,7 @@ setup(
     entry_points={
         'console_scripts': [
             'planner = legible_nav.nodes.planner:main',
+            'planner_lifecycle = legible_nav.nodes.planner_lifecycle:main',
             'simulator = legible_nav.nodes.simulator:main',
             'recorder = legible_nav.nodes.recorder:main',
             'viewer = legible_nav.nodes.viewer:main',

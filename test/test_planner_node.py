@@ -89,7 +89,7 @@ class FakeWorld:
         self.odom_pub, self.pose_pub, self.twist_pub, self.goal_pub = \
             robot_stack_publishers(node)
         node.create_subscription(Twist, 'cmd_vel', self._on_cmd, 10)
-        node.create_subscription(PathMsg, 'plan', self.plans.append, 10)
+        node.create_subscription(PathMsg, 'local_plan', self.plans.append, 10)
         node.create_subscription(PathMsg, 'human/predicted_path', self.predictions.append, 10)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         node.create_timer(0.05, self._tick)
@@ -116,6 +116,9 @@ class FakeWorld:
 
     def send_goal(self) -> None:
         from legible_nav.nodes import conversions as conv
+        # the planner's goal subscription is volatile: it gets only what comes once matched
+        self.ros.wait_for(lambda: self.goal_pub.get_subscription_count() > 0, 20,
+                          'the planner to subscribe goal_pose')
         self.goal_pub.publish(conv.goal_to_pose(GOAL, self.node.get_clock().now().to_msg(),
                                                 'odom'))
 

@@ -1,5 +1,5 @@
 """
-Small helpers of the legible_nav nodes: parameters, goal topics, throttling, shutdown races.
+Small helpers of the legible_nav nodes: parameters, goals, throttling, shutdown, memory.
 
 Parameters: rclpy rejects an out-of-range or wrongly typed override at declaration with its own
 exceptions; these helpers turn them into ``ValueError('parameter NAME = VALUE is outside the
@@ -9,7 +9,9 @@ parameter ends the node at start-up with one message naming it.
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import gc
 import math
 import time
 from typing import Any, Callable
@@ -17,12 +19,12 @@ from typing import Any, Callable
 from geometry_msgs.msg import PoseStamped
 from legible_nav.core.params import range_text
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 
 def _override(node: Node, name: str) -> Any:
@@ -106,19 +108,45 @@ class Throttle:
         return False
 
 
-def subscribe_goal(node: Node, topic: str, callback: Callable[[PoseStamped], None]) -> None:
-    """
-    Subscribe a goal topic for latched (transient local) and plain (RViz) publishers.
+#: The goal subscriptions' QoS (see subscribe_goal).
+GOAL_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
 
-    A transient-local subscription gets the goal a publisher sent before the node started;
-    a volatile one is needed too, because a transient-local subscription does not match a
-    volatile publisher such as RViz's '2D Goal Pose'.
+
+def subscribe_goal(node: Node, topic: str,
+                   callback: Callable[[PoseStamped], None]) -> Subscription:
     """
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    quiet = SubscriptionEventCallbacks(incompatible_qos=lambda _event: None)
-    node.create_subscription(PoseStamped, topic, callback, latched, event_callbacks=quiet)
-    node.create_subscription(PoseStamped, topic, callback, 10)
+    Subscribe a goal topic for plain (RViz) and latched (transient local) publishers alike.
+
+    One reliable volatile subscription: it matches a volatile publisher such as RViz's
+    '2D Goal Pose' and a transient-local one (a subscription may ask for less durability than
+    a publisher offers), with no incompatible-QoS warning on either side. What it does not
+    get is a latched goal published before it matched: such a publisher must publish again.
+    """
+    return node.create_subscription(PoseStamped, topic, callback, GOAL_QOS)
+
+
+def release_freed_memory() -> None:
+    """
+    Give memory freed by Python and the solvers back to the system (glibc's malloc_trim).
+
+    A planner dropped for a new one (a parameter change) is freed at once, but glibc keeps
+    the freed heap: after a long horizon, say, the resident set stayed tens of MB higher
+    for good. Elsewhere than glibc this only collects garbage.
+    """
+    gc.collect()
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.lru_cache(maxsize=1)
+def _malloc_trim() -> Callable[[int], int] | None:
+    """Return glibc's malloc_trim, or None where there is none."""
+    try:
+        return ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return None
 
 
 def quiet_after_shutdown(callback: Callable) -> Callable:

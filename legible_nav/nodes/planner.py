@@ -10,12 +10,19 @@ Subscriptions only store the latest valid message; planning happens in one place
   for exactly that answer before it steps, so a ROS run repeats the in-process episode.
 
 Topics (relative names, so namespaces and remaps work): subscribes ``odom``, ``goal_pose``,
-``<id>/pose``, ``<id>/twist``, ``<id>/goal_pose``; publishes ``cmd_vel``, ``plan``,
-``<id>/predicted_path``, ``markers`` and ``/diagnostics`` (1 Hz); see README.md.
+``<id>/pose``, ``<id>/twist``, ``<id>/goal_pose``; publishes ``cmd_vel``, ``local_plan``
+(Nav2's name for a controller's own plan), ``<id>/predicted_path``, ``markers`` and
+``/diagnostics`` (1 Hz, on the steady clock); see README.md.
 
 Every published command is within the core's limits whatever the policy answered
 (``commands``); during a careful period (a track forgotten within ``hold_time``) its speed
-is capped at ``careful_speed``.
+is capped at ``careful_speed``. Reaching the goal is logged once (INFO); planning for
+``GOAL_BLOCKED_AFTER_S`` without getting nearer is a warning and a WARN ``/diagnostics``
+status naming the agent nearest the goal. Under ``use_sim_time`` with no ``/clock`` (or a
+paused one) a steady-clock watchdog publishes zero velocity and says why.
+
+The logic lives in ``PlannerCore``, shared by ``PlannerNode`` (this module's ``main``) and
+the managed node of ``planner_lifecycle``.
 
 Parameters (declared from the core's schema, validated at start-up and on ``ros2 param set``)
 are in ``ros_params``; the latest inputs, track ageing and the Observation in ``tracks``.
@@ -24,6 +31,7 @@ are in ``ros_params``; the latest inputs, track ageing and the Observation in ``
 from __future__ import annotations
 
 import collections
+import math
 import time
 from typing import Any, Callable, TypeVar
 
@@ -36,7 +44,8 @@ from legible_nav.evaluation.metrics import PLANNER_STATUS_SUFFIX, timing_stats
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.commands import braking_command, command_within_limits, LimitedCommand
 from legible_nav.nodes.common import run_node
-from legible_nav.nodes.node_tools import quiet_after_shutdown, subscribe_goal, Throttle
+from legible_nav.nodes.node_tools import (quiet_after_shutdown, release_freed_memory,
+                                          subscribe_goal, Throttle)
 from legible_nav.nodes.ros_params import (declare_planner_parameters, PlannerNodeParams,
                                           split_changes, updated)
 from legible_nav.nodes.tracks import LatestInputs, Scene, TrackAgeing
@@ -45,6 +54,7 @@ from legible_nav.sim.scenarios import load_scenario_file
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
@@ -59,6 +69,16 @@ PLANNING = 'planning'
 WAITING = 'waiting_for_input'
 STOPPED = 'stopped'
 FALLBACK_BRAKE = 'fallback_brake'
+NS_PER_S = 1_000_000_000
+
+#: Planning this long (s) without getting GOAL_PROGRESS_M (m) nearer the goal: blocked.
+GOAL_BLOCKED_AFTER_S = 10.0
+GOAL_PROGRESS_M = 0.1
+#: A tracked agent this near (m) the goal of a blocked robot is named as the likely cause.
+NEAR_GOAL_M = 3.0
+#: Under use_sim_time, a ROS clock standing still this long (s, at least three planning
+#: periods) holds the robot.
+CLOCK_STALL_S = 1.0
 
 
 def _track_pose(msg: PoseStamped, frame_id: str, topic: str) -> tuple[float, float, float]:
@@ -82,6 +102,7 @@ class PlanningStats:
         self.held: list[str] = []           # agents it kept clear of as obstacles
         self.careful: list[str] = []        # agents forgotten within hold_time
         self.left_out: list[str] = []       # agents too far to take part in the last plan
+        self.inconvenience: dict[str, float] = {}   # the last plan's, by track id
         self.guard = ''                     # the last step's command guard action
         self.safety = ''                    # the last step's safety layer action
         self.guard_actions: collections.Counter[str] = collections.Counter()
@@ -115,6 +136,11 @@ class PlanningStats:
         # a person left out as too far took no part in the plan
         self.modelled = [n for n in self.modelled if n not in self.left_out]
         self.peripheral = [n for n in self.peripheral if n not in self.left_out]
+        if result is not None:
+            # the planner labels the humans it planned with 'human_<i>': the kept ones
+            kept = {f'human_{i}': name for i, name in enumerate(self.modelled)}
+            self.inconvenience = {kept.get(agent, agent): float(v)
+                                  for agent, v in result.diagnostics.inconvenience.items()}
 
     def record_command(self, command: LimitedCommand) -> None:
         """Count a command the node had to change."""
@@ -157,59 +183,181 @@ class PlanningStats:
             values['ibr_rounds'] = d.ibr_rounds
             values['max_slack'] = float(d.max_slack)
             values['qp_failures_last'] = d.qp_failures
-            for agent, v in d.inconvenience.items():
-                values[f'inconvenience_{agent}'] = float(v)
+            for agent, v in self.inconvenience.items():
+                values[f'inconvenience_{agent}'] = v
         return values
 
 
-class PlannerNode(Node):
-    """The planner node; raises ValueError at construction on a bad parameter."""
+class ClockWatch:
+    """
+    Tells when the ROS clock stands still under ``use_sim_time`` (no ``/clock``, or paused).
 
-    def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **node_kwargs)
+    Timers on the ROS clock never fire then, so the node would go silent; a watchdog on the
+    steady clock asks this each period and holds the robot while it answers a reason.
+    """
+
+    def __init__(self, stall_s: float) -> None:
+        self.stall_ns = int(stall_s * NS_PER_S)
+        self._ros_ns: int | None = None        # the ROS time last seen to change
+        self._changed_ns = 0                   # when (steady clock) it last changed
+
+    def stalled(self, sim_time: bool, ros_ns: int, steady_ns: int) -> str | None:
+        """Return why the clock counts as stalled now, or None while it advances."""
+        if not sim_time:
+            self._ros_ns = None
+            return None
+        if ros_ns != self._ros_ns:
+            self._ros_ns, self._changed_ns = ros_ns, steady_ns
+            if ros_ns != 0:
+                return None
+        still_s = (steady_ns - self._changed_ns) / NS_PER_S
+        if still_s * NS_PER_S < self.stall_ns:
+            return None
+        if ros_ns == 0:
+            return f'use_sim_time is true and no /clock has arrived ({still_s:.1f} s)'
+        return (f'use_sim_time is true and /clock stopped at {ros_ns / NS_PER_S:.2f} s '
+                f'({still_s:.1f} s ago)')
+
+
+class GoalProgress:
+    """How long the robot has been planning toward the same goal without getting nearer."""
+
+    def __init__(self, blocked_after_s: float = GOAL_BLOCKED_AFTER_S,
+                 progress_m: float = GOAL_PROGRESS_M) -> None:
+        self.blocked_after_s = blocked_after_s
+        self.progress_m = progress_m
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the progress (a new goal, or the robot held for another reason)."""
+        self._goal: np.ndarray | None = None
+        self._best = math.inf
+        self._since_ns = 0
+
+    def stalled_s(self, goal: np.ndarray, distance: float, now_ns: int) -> float | None:
+        """Return how long (s) without progress once that is blocked_after_s or more."""
+        if self._goal is None or not np.array_equal(goal, self._goal):
+            self.reset()
+            self._goal = goal.copy()
+        if distance < self._best - self.progress_m or self._best == math.inf:
+            self._best, self._since_ns = distance, now_ns
+            return None
+        still_s = (now_ns - self._since_ns) / NS_PER_S
+        return still_s if still_s >= self.blocked_after_s else None
+
+
+def nearest_to(point: np.ndarray, scene: Scene) -> tuple[str, float] | None:
+    """Return the id of the tracked agent nearest to point and its distance, if any."""
+    obs = scene.observation
+    places = dict(zip(scene.modelled, obs.human_states[:, :2]))
+    places.update({n: s[:2] for n, s in scene.peripheral.items()})
+    places.update({n: s[:2] for n, s in scene.held.items()})
+    if not places:
+        return None
+    name = min(places, key=lambda n: float(np.hypot(*(places[n] - point[:2]))))
+    return name, float(np.hypot(*(places[name] - point[:2])))
+
+
+class PlannerCore:
+    """
+    The planner's logic, shared by the plain ``PlannerNode`` and the managed one.
+
+    A mixin of an rclpy ``Node`` (or ``LifecycleNode``): ``declare_and_validate`` reads the
+    parameters, ``open_interfaces`` makes the publishers (through the factory the node
+    passes: plain or lifecycle ones) and subscriptions, ``start_timers``/``stop_timers``
+    start and stop publishing, ``close_interfaces`` releases them and the planner.
+    """
+
+    active = True                  # a managed node plans only while active
+
+    def declare_and_validate(self) -> None:
+        """Declare and check every parameter (ValueError naming a bad one); make the policy."""
         self.throttle = Throttle()
         self.method, core_params, settings = declare_planner_parameters(self)
         self._use_settings(settings, core_params)
         self._configure(core_params)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def open_interfaces(self, make_publisher: Callable[..., Any]) -> None:
+        """Make the policy (if released), the state, publishers and subscriptions."""
+        if self.policy is None:
+            self._configure(self.core_params)
+        settings = self.settings
         self.stats = PlanningStats()
         self._last_mode = WAITING
         self._last_reason = 'no odometry yet'
-        self.inputs = LatestInputs(self.settings.humans, self.settings.peripheral)
+        self.inputs = LatestInputs(settings.humans, settings.peripheral)
+        self.goal_progress = GoalProgress()
+        self.blocked = ''              # why the goal counts as blocked ('' = it does not)
+        self.clock_watch = ClockWatch(max(CLOCK_STALL_S, 3.0 / settings.rate_hz))
         # Lockstep: the state stamp last answered and its command (re-sent on a repeat).
         self._answered_stamp: int | None = None
         self._answered_msg: TwistStamped | None = None
 
-        settings = self.settings
         cmd_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
         cmd_type = TwistStamped if settings.cmd_vel_stamped else Twist
-        self.cmd_pub = self.create_publisher(cmd_type, 'cmd_vel', cmd_qos)
-        self.plan_pub = self.create_publisher(Path, 'plan', 10)
-        self.marker_pub = self.create_publisher(MarkerArray, 'markers', 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.pred_pubs = {name: self.create_publisher(Path, f'{name}/predicted_path', 10)
+        self.cmd_pub = make_publisher(cmd_type, 'cmd_vel', cmd_qos)
+        # Nav2's controllers publish their own plan as local_plan; plan is a route's input.
+        self.plan_pub = make_publisher(Path, 'local_plan', 10)
+        self.marker_pub = make_publisher(MarkerArray, 'markers', 10)
+        self.diag_pub = make_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pred_pubs = {name: make_publisher(Path, f'{name}/predicted_path', 10)
                           for name in self.inputs.agent_ids}
+        self.own_publishers = [self.cmd_pub, self.plan_pub, self.marker_pub, self.diag_pub,
+                               *self.pred_pubs.values()]
 
-        self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        subscribe_goal(self, 'goal_pose', self._on_goal)
+        subs = [self.create_subscription(Odometry, 'odom', self._on_odom, 10),
+                subscribe_goal(self, 'goal_pose', self._on_goal)]
         for name in self.inputs.agent_ids:
-            self.create_subscription(PoseStamped, f'{name}/pose',
-                                     lambda m, n=name: self._on_pose(n, m),
-                                     qos_profile_sensor_data)
-            self.create_subscription(TwistStamped, f'{name}/twist',
-                                     lambda m, n=name: self._on_twist(n, m),
-                                     qos_profile_sensor_data)
-            subscribe_goal(self, f'{name}/goal_pose',
-                           lambda m, n=name: self._on_human_goal(n, m))
+            subs += [self.create_subscription(PoseStamped, f'{name}/pose',
+                                              lambda m, n=name: self._on_pose(n, m),
+                                              qos_profile_sensor_data),
+                     self.create_subscription(TwistStamped, f'{name}/twist',
+                                              lambda m, n=name: self._on_twist(n, m),
+                                              qos_profile_sensor_data),
+                     subscribe_goal(self, f'{name}/goal_pose',
+                                    lambda m, n=name: self._on_human_goal(n, m))]
+        self.own_subscriptions = subs
+        self.own_timers: list = []
 
+    def start_timers(self) -> None:
+        """Start planning (the timer, or answering in lockstep) and the diagnostics."""
+        settings = self.settings
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        period = 1.0 / settings.rate_hz
         if not settings.lockstep:
-            self.create_timer(1.0 / settings.rate_hz, self._on_timer)
-        self.create_timer(1.0, self._publish_diagnostics)
-        # Registered last: declaring the parameters above must not run it.
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+            self.own_timers.append(self.create_timer(period, self._on_timer))
+            # On the steady clock: it fires when the ROS clock (sim time) stands still.
+            self.own_timers.append(self.create_timer(period, self._on_clock_watch,
+                                                     clock=steady))
+        self.own_timers.append(self.create_timer(1.0, self._publish_diagnostics, clock=steady))
+        self.active = True
+
+    def log_started(self) -> None:
+        """Say how the node plans (once its interfaces are open)."""
+        settings = self.settings
         timing = 'lockstep' if settings.lockstep else f'{settings.rate_hz:g} Hz'
         cmd_kind = 'TwistStamped' if settings.cmd_vel_stamped else 'Twist'
         self.get_logger().info(f'method {self.method}, humans {self.inputs.human_ids}, '
                                f'{timing}, cmd_vel {cmd_kind}, frame {settings.frame_id}')
+
+    def stop_timers(self) -> None:
+        """Stop planning and the diagnostics."""
+        self.active = False
+        for timer in self.own_timers:
+            self.destroy_timer(timer)
+        self.own_timers = []
+
+    def close_interfaces(self, destroy_publisher: Callable[[Any], Any]) -> None:
+        """Release the timers, subscriptions, publishers and the planner (its solvers)."""
+        self.stop_timers()
+        for sub in self.own_subscriptions:
+            self.destroy_subscription(sub)
+        for pub in self.own_publishers:
+            destroy_publisher(pub)
+        self.own_subscriptions, self.own_publishers, self.pred_pubs = [], [], {}
+        self.policy = None
+        release_freed_memory()
 
     # ------------------------------------------------------------ parameters
     def _configure(self, core_params: PlannerParams) -> None:
@@ -233,7 +381,9 @@ class PlannerNode(Node):
             self.policy = make_robot_policy(self.method)
 
     def _start_planner(self, core_params: PlannerParams) -> None:
-        """Make a new IBR Planner (its warm start dropped)."""
+        """Make a new IBR Planner (its warm start dropped), the old one's memory released."""
+        self.policy = None
+        release_freed_memory()
         self.policy = Planner(core_params, name='robot')
 
     def _use_settings(self, settings: PlannerNodeParams, core_params: PlannerParams) -> None:
@@ -264,7 +414,8 @@ class PlannerNode(Node):
         self._use_settings(settings, new_core or self.core_params)
         if new_core is not None:
             self.core_params = new_core
-            if self.method in METHODS:
+            # a released planner (a managed node cleaned up) is made at the next configure
+            if self.method in METHODS and self.policy is not None:
                 self._start_planner(new_core)
         changed = ', '.join(f'{p.name} = {p.value!r}' for p in params)
         self.get_logger().info(f'parameters set: {changed}')
@@ -330,7 +481,7 @@ class PlannerNode(Node):
     @quiet_after_shutdown
     def _on_input(self) -> None:
         """Lockstep: plan as soon as a complete state set with a new stamp is in."""
-        if not self.settings.lockstep:
+        if not self.settings.lockstep or not self.active:
             return
         stamp = self.inputs.complete_state_stamp()
         if stamp is None:
@@ -363,20 +514,56 @@ class PlannerNode(Node):
             return self._hold(WAITING, 'no goal yet (goal_pose)')
         dist = inputs.goal_distance()
         if settings.goal_tolerance > 0 and dist <= settings.goal_tolerance:
+            # the end of a task, not a problem: the mode change logs it once, at INFO
             return self._hold(STOPPED, f'goal reached ({dist:.2f} m <= goal_tolerance '
                                        f'{settings.goal_tolerance:g} m)')
         self.plan_and_publish(inputs.odom_stamp)
 
+    @quiet_after_shutdown
+    def _on_clock_watch(self) -> None:
+        """Steady-clock watchdog: hold the robot while the ROS clock (sim time) stands still."""
+        clock = self.get_clock()
+        reason = self.clock_watch.stalled(clock.ros_time_is_active, clock.now().nanoseconds,
+                                          time.monotonic_ns())
+        if reason is not None:
+            self._hold(WAITING, reason)
+
     def _hold(self, mode: str, reason: str) -> None:
         """Zero velocity, with the reason in the log (throttled) and the diagnostics."""
         self._set_mode(mode, reason)
+        self.goal_progress.reset()
+        self.blocked = ''
         self.stats.counts[mode] += 1
         stamp = self.get_clock().now().to_msg()
         self.cmd_pub.publish(conv.command_message(0.0, 0.0, self.settings.cmd_vel_stamped,
                                                   stamp, self.settings.robot_frame))
-        if self.throttle.ready(f'hold {reason.split(" ")[0]}'):
+        if mode != STOPPED and self.throttle.ready(f'hold {reason.split(" ")[0]}'):
             self.get_logger().warning(f'zero velocity: {reason}')
         self._publish_markers(conv.ns_to_stamp(self.inputs.odom_stamp or 0))
+
+    def publish_zero_command(self) -> None:
+        """Publish one zero command now (a managed node deactivating)."""
+        stamp = self.get_clock().now().to_msg()
+        self.cmd_pub.publish(conv.command_message(0.0, 0.0, self.settings.cmd_vel_stamped,
+                                                  stamp, self.settings.robot_frame))
+
+    def _check_progress(self, scene: Scene) -> None:
+        """Warn, with the reason, when planning has not brought the robot nearer its goal."""
+        goal = self.inputs.goal
+        still_s = self.goal_progress.stalled_s(goal, self.inputs.goal_distance(),
+                                               self._now_ns())
+        if still_s is None:
+            if self.blocked:
+                self.get_logger().info('goal no longer blocked: the robot is getting nearer')
+            self.blocked = ''
+            return
+        nearest = nearest_to(goal, scene)
+        who = (f'{nearest[0]!r} {nearest[1]:.1f} m from the goal' if nearest is not None
+               and nearest[1] <= NEAR_GOAL_M else 'nobody tracked near the goal')
+        self.blocked = (f'goal blocked: no progress for {still_s:.0f} s '
+                        f'({self.inputs.goal_distance():.2f} m to go), {who}')
+        if self.throttle.ready('goal blocked'):
+            self.get_logger().warning(self.blocked)
 
     def _set_mode(self, mode: str, reason: str) -> None:
         if mode != self._last_mode:
@@ -451,6 +638,7 @@ class PlannerNode(Node):
         self._report_tracks(scene)
         result, command, mode, reason = self._plan(scene)
         self.stats.record_scene(scene, result)
+        self._check_progress(scene)
         self._report_command(command)
         stamp = conv.ns_to_stamp(stamp_ns)
         self.stats.counts[mode] += 1
@@ -491,17 +679,36 @@ class PlannerNode(Node):
 
     def diagnostic_values(self) -> dict[str, Any]:
         """Return everything /diagnostics reports."""
-        return self.stats.values(self._last_mode, self._last_reason, self.method)
+        values = self.stats.values(self._last_mode, self._last_reason, self.method)
+        values['goal_blocked'] = self.blocked
+        return values
+
+    def diagnostic_status(self) -> tuple[int, str]:
+        """Return the /diagnostics level (DiagnosticStatus.OK/WARN as int) and message."""
+        mode = self._last_mode
+        if mode == PLANNING and self.blocked:
+            return DiagnosticStatus.WARN[0], self.blocked
+        level = DiagnosticStatus.OK if mode == PLANNING else DiagnosticStatus.WARN
+        return level[0], f'{mode}: {self._last_reason}'
 
     @quiet_after_shutdown
     def _publish_diagnostics(self) -> None:
-        values = self.diagnostic_values()
-        mode = self._last_mode
-        level = DiagnosticStatus.OK if mode == PLANNING else DiagnosticStatus.WARN
+        level, message = self.diagnostic_status()
         self.diag_pub.publish(conv.diagnostic_array(
             self.get_clock().now().to_msg(),
             f'{self.get_fully_qualified_name()}: {PLANNER_STATUS_SUFFIX}',
-            level[0], f'{mode}: {self._last_reason}', values, hardware_id='robot'))
+            level, message, self.diagnostic_values(), hardware_id='robot'))
+
+
+class PlannerNode(PlannerCore, Node):
+    """The plain planner node; raises ValueError at construction on a bad parameter."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.declare_and_validate()
+        self.open_interfaces(self.create_publisher)
+        self.start_timers()
+        self.log_started()
 
 
 def main(args: list[str] | None = None) -> int:
