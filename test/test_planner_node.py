@@ -7,6 +7,7 @@ and calls its command path, ``plan_and_publish``, as its timer would.
 
 import math
 from pathlib import Path
+import re
 import threading
 import time
 
@@ -352,3 +353,89 @@ def test_the_hold_time_growth_and_careful_speed_change_while_the_node_runs(ros_e
             assert command_of(node.plan_and_publish(stamp))[0] == 1.2
             assert policy.seen[-1].obstacles.shape == (0, 3)
             assert node.diagnostic_values()['agents_held'] == ''
+
+
+def test_one_goal_subscription_takes_volatile_and_latched_goals_with_no_qos_complaint(
+        start_node, ros_node):
+    from geometry_msgs.msg import PoseStamped
+    from legible_nav.nodes import conversions as conv
+    from rclpy.event_handler import PublisherEventCallbacks
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    planner = start_node('planner')
+    node = ros_node.node
+    events = []
+    publishers = {}
+    for durability in (DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL):
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=durability)
+        # as RViz's '2D Goal Pose' (volatile) and a route planner's latched goal
+        publishers[durability] = node.create_publisher(
+            PoseStamped, 'goal_pose', qos,
+            event_callbacks=PublisherEventCallbacks(
+                incompatible_qos=lambda event, d=durability: events.append((d, event))))
+    ros_node.wait_for(lambda: all(p.get_subscription_count() == 1
+                                  for p in publishers.values()), 30,
+                      f'both goal publishers matched:\n{planner.output()}')
+    goals = {DurabilityPolicy.VOLATILE: GOAL, DurabilityPolicy.TRANSIENT_LOCAL: [8.0, 1.0, 0.0]}
+    for durability, goal in goals.items():
+        stamp = node.get_clock().now().to_msg()
+        publishers[durability].publish(conv.goal_to_pose(goal, stamp, 'odom'))
+        planner.wait_for_output(rf'goal \[{goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}\]', 10)
+    time.sleep(0.5)
+    assert events == []
+    assert 'incompatible' not in planner.output().lower(), planner.output()
+    assert node.count_subscribers('/goal_pose') == 1       # one subscription, not two
+
+
+def test_reaching_the_goal_is_logged_once_at_info_not_warned_again(ros_env, capfd):
+    from legible_nav.nodes.node_tools import Throttle
+
+    with in_process_planner(ros_env, '-p', 'goal_tolerance:=0.5') as node:
+        node.throttle = Throttle(0.0)       # any throttled warning would repeat every step
+        for _ in range(3):
+            feed(node, [9.8, 0.0, 0.0, 0.0], GOAL)
+            node._on_timer()
+        assert node.diagnostic_values()['mode'] == 'stopped'
+        assert node.diagnostic_status()[0] == 0                 # not a problem: OK
+        feed(node, [0.0, 0.0, 0.0, 0.0], [-5.0, 0.0, 0.0])      # a new goal, moving off
+        node._on_timer()
+    log = capfd.readouterr().err
+    reached = [line for line in log.splitlines() if 'goal reached' in line]
+    assert len(reached) == 1 and '[INFO]' in reached[0], log
+
+
+def test_a_person_standing_on_the_goal_is_reported_as_blocking_it(ros_env, capfd):
+    from legible_nav.nodes.planner import GoalProgress
+
+    with in_process_planner(ros_env) as node:
+        node.goal_progress = GoalProgress(blocked_after_s=0.3)  # 10 s in the node
+        on_goal = {'human': ([10.0, 1.0, math.pi, 0.0], 0.0)}
+        robot = [7.0, 0.0, 0.0, 0.0]
+        node.plan_and_publish(feed(node, robot, GOAL, on_goal))
+        assert node.diagnostic_status()[0] == 0, node.diagnostic_status()
+        time.sleep(0.35)
+        node.plan_and_publish(feed(node, robot, GOAL, on_goal))   # no nearer
+        level, message = node.diagnostic_status()
+        assert level == 1, message                                # WARN
+        assert re.fullmatch(r"goal blocked: no progress for 0 s \(3\.00 m to go\), 'human' "
+                            r'1\.0 m from the goal', message), message
+        assert node.diagnostic_values()['goal_blocked'] == message
+        robot = [8.0, 0.0, 0.0, 0.0]                              # 1 m nearer: progress
+        node.plan_and_publish(feed(node, robot, GOAL, on_goal))
+        assert node.diagnostic_status()[0] == 0
+        assert node.diagnostic_values()['goal_blocked'] == ''
+    log = capfd.readouterr().err
+    assert re.search(r'\[WARN\].*goal blocked: no progress', log), log
+
+
+def test_inconvenience_in_the_diagnostics_is_named_by_track_id(ros_env):
+    with in_process_planner(ros_env, '-p', 'humans:=[far, alice]') as node:
+        stamp = feed(node, ROBOT, GOAL, {'far': ([300.0, 0.0, math.pi, 0.8], 0.0),
+                                         'alice': ([6.0, 0.2, math.pi, 0.8], 0.0)})
+        node.plan_and_publish(stamp)
+        values = node.diagnostic_values()
+        assert values['mode'] == 'planning', values['reason']
+        keys = sorted(k for k in values if k.startswith('inconvenience_'))
+        # far is left out: the planner's human_0 is alice
+        assert keys == ['inconvenience_alice', 'inconvenience_robot'], keys

@@ -688,7 +688,8 @@ class PlannerCore:
         mode = self._last_mode
         if mode == PLANNING and self.blocked:
             return DiagnosticStatus.WARN[0], self.blocked
-        level = DiagnosticStatus.OK if mode == PLANNING else DiagnosticStatus.WARN
+        # at the goal is where the robot should be: OK; waiting for input or braking: WARN
+        level = DiagnosticStatus.OK if mode in (PLANNING, STOPPED) else DiagnosticStatus.WARN
         return level[0], f'{mode}: {self._last_reason}'
 
     @quiet_after_shutdown

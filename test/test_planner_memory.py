@@ -1,0 +1,73 @@
+"""
+The planner node's memory under a long series of run-time parameter changes, over DDS.
+
+A SetParameters request that is refused (a wrong type, out of range) or applied (a new core
+tunable builds a new Planner) must not leave memory behind: 1,000 of them leave the resident
+set within a few MB of where it was once every kind of change had been made once, also
+after plans with a long horizon, whose memory glibc kept when the planner was dropped.
+"""
+
+from __future__ import annotations
+
+import time
+
+from legible_nav.recording.soak import rss_kb
+import pytest
+from test_node_robustness import ParameterClient, start_planner, wait_moving
+
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+REQUESTS = 1000
+LONG_HORIZON = 200           # 8 times the default: about 25 MB more while it plans
+
+
+def _series(k: int) -> dict:
+    """Return the k-th request: a wrong type, out of range, or a valid value (two shapes)."""
+    kind = k % 4
+    if kind == 0:
+        return {'ego__markup': 'wide'}                 # wrong type
+    if kind == 1:
+        return {'ego__markup': 3.0}                    # out of range
+    if kind == 2:
+        return {'ego__markup': 1.0 + 0.01 * (k % 7)}   # valid: a new Planner
+    if k % 100 == 99:
+        return {'horizon': LONG_HORIZON}               # valid: large QPs for a while
+    return {'horizon': 20 + 5 * (k % 2)}               # valid: a new Planner, new QP shapes
+
+
+def test_a_thousand_parameter_changes_leave_the_resident_set_where_it_was(
+        start_node, ros_node):
+    planner, world = start_planner(start_node, ros_node)
+    world.publish_odom = world.publish_human = True
+    world.send_goal()
+    wait_moving(world, planner, 0.0)
+    params = ParameterClient(ros_node)
+
+    def run(requests: range) -> None:
+        for k in requests:
+            change = _series(k)
+            (result,) = params.set_parameters(**change)
+            assert result.successful == (k % 4 >= 2), (k, result.reason)
+            if change.get('horizon') == LONG_HORIZON:
+                n = len(world.plans)
+                ros_node.wait_for(lambda: len(world.plans) > n and
+                                  len(world.plans[-1].poses) == LONG_HORIZON + 1, 60,
+                                  f'a plan with the long horizon:\n{planner.output()}')
+
+    run(range(40))                # every kind of change made, the planner planning again
+    time.sleep(2.0)
+    start_kb = rss_kb(planner.pid)
+    peak_kb = start_kb
+    t0 = time.monotonic()
+    for chunk in range(REQUESTS // 100):
+        run(range(40 + 100 * chunk, 140 + 100 * chunk))
+        peak_kb = max(peak_kb, rss_kb(planner.pid))
+        print(f'{100 * (chunk + 1)} requests: RSS {rss_kb(planner.pid) / 1024:.1f} MB')
+    time.sleep(2.0)
+    end_kb = rss_kb(planner.pid)
+    print(f'{REQUESTS} requests in {time.monotonic() - t0:.0f} s: RSS {start_kb / 1024:.1f} -> '
+          f'{end_kb / 1024:.1f} MB (peak {peak_kb / 1024:.1f} MB)')
+    assert end_kb - start_kb < 8 * 1024, (start_kb, end_kb, peak_kb)
+    assert planner.running, planner.output()
+    wait_moving(world, planner, time.monotonic())
