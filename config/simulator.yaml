@@ -26,7 +26,7 @@
     cmd_timeout: 0.5            # realtime: brake when cmd_vel is older (s)
     lockstep_timeout: 1.0       # lockstep: re-send the state when no answer came (s)
     wait_for_subscribers: 1     # lockstep: start when odom has this many subscribers
-    # wait_for_topics: [cmd_vel, plan]   # lockstep: and when each has another subscriber
+    # wait_for_topics: [cmd_vel, local_plan]   # lockstep: and when each has another subscriber
     # lockstep: then wait this long (s) for every endpoint, a recorder's too, to match
     start_delay: 1.0
     exit_when_done: false

@@ -43,7 +43,7 @@ mapfile -t simulator < <(ln_node_command simulator)
 mapfile -t viewer < <(ln_node_command viewer)
 
 ln_start recorder "$out/logs/recorder.log" "${recorder[@]}" --ros-args -p output:="$bag" \
-  -p "topics:=[odom, goal_pose, cmd_vel, plan, markers, /diagnostics, human/pose, human/twist, human/odom, human/goal_pose, human/cmd_vel, human/predicted_path, episode/metrics]"
+  -p "topics:=[odom, goal_pose, cmd_vel, local_plan, markers, /diagnostics, human/pose, human/twist, human/odom, human/goal_pose, human/cmd_vel, human/predicted_path, episode/metrics]"
 ln_start planner "$out/logs/planner.log" "${planner[@]}" --ros-args \
   --params-file "$ln_config/planner.yaml" -p method:="$method"
 ln_start simulator "$out/logs/simulator.log" "${simulator[@]}" --ros-args \

@@ -47,7 +47,7 @@ EOF
 )" || { ln_log "bad scenario $scenario"; exit 2; }
 read -r humans peripheral walls <<<"$agents"
 planner_agents=(-p "humans:=[$humans]")
-topics="[odom, goal_pose, cmd_vel, plan, markers, /diagnostics, /clock, episode/metrics"
+topics="[odom, goal_pose, cmd_vel, local_plan, markers, /diagnostics, /clock, episode/metrics"
 ids="$humans"
 if [ "$peripheral" != - ]; then
   planner_agents+=(-p "peripheral:=[$peripheral]")
@@ -56,7 +56,7 @@ fi
 [ "$walls" = - ] || planner_agents+=(-p "walls_file:=$scenario")
 # The simulator starts stepping only once the recorder listens to the planner's topics and
 # to its own (discovery can take seconds on a loaded machine), so the bag is complete.
-recorded="[cmd_vel, plan, markers, /diagnostics, /clock"
+recorded="[cmd_vel, local_plan, markers, /diagnostics, /clock"
 for id in ${ids//,/ }; do
   topics="$topics, $id/pose, $id/twist, $id/odom, $id/goal_pose, $id/predicted_path"
   recorded="$recorded, $id/odom, $id/predicted_path"

@@ -31,9 +31,9 @@ ln_prepare_out soak
 rm -f "$out/rss.csv" "$out/episodes.jsonl" "$out/soak.json"
 pidfile="$out/pids"
 
-topics="[odom, goal_pose, cmd_vel, plan, markers, /diagnostics, /clock, episode/metrics, \
+topics="[odom, goal_pose, cmd_vel, local_plan, markers, /diagnostics, /clock, episode/metrics, \
 human/pose, human/twist, human/odom, human/goal_pose, human/predicted_path]"
-recorded="[cmd_vel, plan, markers, /diagnostics, /clock, human/odom, human/predicted_path]"
+recorded="[cmd_vel, local_plan, markers, /diagnostics, /clock, human/odom, human/predicted_path]"
 
 ln_ros_defaults
 ln_install_traps

@@ -86,8 +86,8 @@ def test_lockstep_ros_episode_repeats_the_in_process_episode(start_node, ros_env
         '-p', 'scenario:=head-on:0', '-p', 'human_mode:=ibr', '-p', 'seed:=0',
         '-p', 'wait_for_subscribers:=2', '-p', 'exit_when_done:=true',
         # Start once the recorder listens to the planner's topics too (discovery can lag).
-        '-p', 'wait_for_topics:=[cmd_vel, plan, markers, /diagnostics, human/predicted_path, '
-              'human/odom, /clock]',
+        '-p', 'wait_for_topics:=[cmd_vel, local_plan, markers, /diagnostics, '
+              'human/predicted_path, human/odom, /clock]',
         # No re-sent states (they would change the message counts) even on a slow machine.
         '-p', 'lockstep_timeout:=30.0', '-p', f'metrics_file:={metrics_file}')
     # In process meanwhile: the episode the ROS run must repeat.
@@ -111,7 +111,7 @@ def test_lockstep_ros_episode_repeats_the_in_process_episode(start_node, ros_env
     decoded = json.loads(read.stdout)
     counts = decoded['counts']
     per_state = ['/odom', '/clock', '/human/pose', '/human/twist', '/human/odom',
-                 '/cmd_vel', '/plan', '/human/predicted_path', '/markers']
+                 '/cmd_vel', '/local_plan', '/human/predicted_path', '/markers']
     for topic in per_state:          # the initial state and one per step, each answered
         assert counts.get(topic) == STEPS + 1, (topic, counts)
     assert counts.get('/episode/metrics') == 1, counts

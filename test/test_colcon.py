@@ -12,7 +12,7 @@ import pytest
 
 
 REPO = Path(__file__).resolve().parents[1]
-EXECUTABLES = ('planner', 'simulator', 'recorder', 'viewer')
+EXECUTABLES = ('planner', 'planner_lifecycle', 'simulator', 'recorder', 'viewer')
 COLCON = Path(sys.executable).with_name('colcon')
 
 

@@ -24,7 +24,7 @@ pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
 FLUSH_PERIOD = 1.0
-TOPICS = '[odom, cmd_vel, plan, /clock, human/pose, human/odom, human/predicted_path]'
+TOPICS = '[odom, cmd_vel, local_plan, /clock, human/pose, human/odom, human/predicted_path]'
 STEADY = ('/odom', '/cmd_vel', '/human/odom')     # published every 0.1 s step
 
 
@@ -85,7 +85,7 @@ def test_sigint_sigterm_and_sigkill_mid_run_leave_bags_the_mcap_reader_reads(
             assert_no_holes(times, (name, topic))
             # Everything received up to the signal is in the bag.
             assert (sent_ns[name] - times[-1]) / 1e9 < 0.4, (name, topic)
-        assert counts.get('/plan', 0) >= 20, counts
+        assert counts.get('/local_plan', 0) >= 20, counts
         assert any(d.twist.linear.x > 0 for t, _, _, d in messages if t == '/cmd_vel')
 
     killed = tmp_path / 'sigkill'

@@ -34,7 +34,7 @@ def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp
     node = ros_node.node
     odom = node.create_publisher(Odometry, 'odom', 10)
     human = node.create_publisher(PoseStamped, 'human/pose', 10)
-    plan = node.create_publisher(PathMsg, 'plan', 10)
+    plan = node.create_publisher(PathMsg, 'local_plan', 10)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     goal = node.create_publisher(PoseStamped, 'goal_pose', latched)

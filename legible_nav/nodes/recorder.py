@@ -49,7 +49,7 @@ from rosbags.interfaces import Qos
 #: What a closed-loop run publishes (the planner's topics are listed in README.md, "Running
 #: it on a robot"); relative names resolve in the recorder's namespace.
 DEFAULT_TOPICS = [
-    'odom', 'goal_pose', 'cmd_vel', 'plan', 'markers', '/diagnostics', '/clock',
+    'odom', 'goal_pose', 'cmd_vel', 'local_plan', 'markers', '/diagnostics', '/clock',
     'human/pose', 'human/twist', 'human/odom', 'human/goal_pose', 'human/cmd_vel',
     'human/predicted_path', 'episode/metrics',
 ]

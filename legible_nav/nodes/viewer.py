@@ -2,7 +2,7 @@
 ROS 2 node ``viewer``: a live top-down view with keyboard driving of a human.
 
 It draws the robot and every human with their collision discs, trails and goals, the robot's
-plan (``plan``), the planner's predictions of the humans (``<id>/predicted_path``) and a
+plan (``local_plan``), the planner's predictions of the humans (``<id>/predicted_path``) and a
 status line (the planner's status marker, the keyboard command, the episode metrics when
 ``episode/metrics`` arrives). Keys drive the human ``teleop_human``: they publish
 geometry_msgs/Twist on ``<teleop_human>/cmd_vel``, one message per key press, as
@@ -156,7 +156,7 @@ class ViewerNode(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(Odometry, 'odom', self._on_odom, 10)
         self.create_subscription(PoseStamped, 'goal_pose', self._on_goal, latched)
-        self.create_subscription(PathMsg, 'plan', self._on_plan, 10)
+        self.create_subscription(PathMsg, 'local_plan', self._on_plan, 10)
         self.create_subscription(MarkerArray, 'markers', self._on_markers, 10)
         self.create_subscription(String, 'episode/metrics', self._on_metrics, latched)
         for name in self.settings.human_ids:
