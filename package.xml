@@ -30,6 +30,7 @@
   <!-- the soak report reads the bag with mcap_ros2 -->
   <exec_depend>mcap-ros2-support</exec_depend>
 
+  <test_depend>lifecycle_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>

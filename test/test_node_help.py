@@ -22,7 +22,7 @@ pytestmark = pytest.mark.ros
 #: node -> (help flag, parameter lines the listing must hold)
 EXPECTED = {
     'planner': ('--help', [
-        'max_planning_ms (double, default 0, allowed range',
+        'max_planning_ms (double, default 80, allowed range',
         "method (string, default 'ours', read only)",
         'rate_hz (double, default 10, allowed range [0.1, 100])']),
     'simulator': ('-h', [

@@ -25,6 +25,7 @@ IMPORT_KEYS = {
     'rosgraph_msgs': 'rosgraph_msgs',
     'std_msgs': 'std_msgs',
     'visualization_msgs': 'visualization_msgs',
+    'lifecycle_msgs': 'lifecycle_msgs',
     'ament_flake8': 'ament_flake8',
     'ament_pep257': 'ament_pep257',
     'numpy': 'python3-numpy',
@@ -51,7 +52,7 @@ ROSDISTRO_KEYS = {
     'python3-rosbags-pip', 'mcap-ros2-support',
     'rclpy', 'ament_index_python', 'builtin_interfaces', 'diagnostic_msgs', 'geometry_msgs',
     'nav_msgs', 'rcl_interfaces', 'rosgraph_msgs', 'std_msgs', 'visualization_msgs',
-    'ament_flake8', 'ament_pep257',
+    'lifecycle_msgs', 'ament_flake8', 'ament_pep257',
 }
 #: Declared keys no import names, and why they are needed.
 NOT_IMPORTED = {

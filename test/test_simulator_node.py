@@ -147,7 +147,7 @@ def test_lockstep_steps_once_per_matching_stamped_command(start_node, ros_node, 
 
 
 def test_realtime_publish_clock_runs_a_planner_on_simulated_time(start_node, ros_node):
-    from geometry_msgs.msg import Twist
+    from geometry_msgs.msg import TwistStamped
     from legible_nav.nodes import conversions as conv
     from rosgraph_msgs.msg import Clock
 
@@ -156,7 +156,9 @@ def test_realtime_publish_clock_runs_a_planner_on_simulated_time(start_node, ros
     node = ros_node.node
     node.create_subscription(Clock, '/clock',
                              lambda m: clocks.append(conv.stamp_to_ns(m.clock)), 50)
-    node.create_subscription(Twist, 'cmd_vel', lambda m: commands.append(m.linear.x), 50)
+    # (the planner's cmd_vel is TwistStamped by default, as the simulator takes it)
+    node.create_subscription(TwistStamped, 'cmd_vel',
+                             lambda m: commands.append(m.twist.linear.x), 50)
     rec = Recorder(ros_node, ['odom'])
     sim = start_node('simulator', '-p', 'mode:=realtime', '-p', 'publish_clock:=true',
                      '-p', 'human_mode:=constant_velocity', '-p', 'duration:=0.0')

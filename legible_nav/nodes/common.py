@@ -30,6 +30,7 @@ the exit status stays the node's. SIGKILL remains the last resort.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import dataclasses
 from dataclasses import dataclass
 import os
 import signal
@@ -167,20 +168,21 @@ class ParameterListing:
     def set_parameters(self, parameters: Sequence[Parameter]) -> list[SetParametersResult]:
         """Record the values set after a declaration (an empty array's [], say)."""
         for parameter in parameters:
-            info = self._info(parameter.name)
-            info.default = parameter.value
+            self._update(parameter.name, default=parameter.value)
         return [SetParametersResult(successful=True) for _ in parameters]
 
     def describe_parameter(self, name: str) -> ParameterDescriptor:
         """Return a descriptor with the recorded read-only flag."""
-        return ParameterDescriptor(name=name, read_only=self._info(name).read_only)
+        info = next(info for info in self.parameters if info.name == name)
+        return ParameterDescriptor(name=name, read_only=info.read_only)
 
     def set_descriptor(self, name: str, descriptor: ParameterDescriptor) -> None:
         """Record a descriptor changed after the declaration (made read only, say)."""
-        self._info(name).read_only = bool(descriptor.read_only)
+        self._update(name, read_only=bool(descriptor.read_only))
 
-    def _info(self, name: str) -> ParameterInfo:
-        return next(info for info in self.parameters if info.name == name)
+    def _update(self, name: str, **changes: Any) -> None:
+        self.parameters = [dataclasses.replace(info, **changes) if info.name == name else info
+                           for info in self.parameters]
 
     def resolve_topic_name(self, name: str) -> str:
         """Return the name as given (no namespace: nothing is resolved for a listing)."""
