@@ -193,13 +193,16 @@ ln_check_running() {
   fi
 }
 
-ln_pid_of() {
+# ln_started ARRAY NAME: the entry of ARRAY (ln_pids, ln_commands) for the child named NAME.
+ln_started() {
+  local -n ln_values="$1"
   local i
   for i in "${!ln_names[@]}"; do
-    if [ "${ln_names[$i]}" = "$1" ]; then echo "${ln_pids[$i]}"; return 0; fi
+    if [ "${ln_names[$i]}" = "$2" ]; then echo "${ln_values[$i]}"; return 0; fi
   done
   return 1
 }
+ln_pid_of() { ln_started ln_pids "$1"; }
 
 # ln_group_alive PGID: whether a process of group PGID still runs. Zombies do not count: an
 # orphaned node whose new parent never reaps it (PID 1 of some containers) stays one.
@@ -214,13 +217,7 @@ ln_group_alive() {
   return 1
 }
 
-ln_command_of() {
-  local i
-  for i in "${!ln_names[@]}"; do
-    if [ "${ln_names[$i]}" = "$1" ]; then echo "${ln_commands[$i]}"; return 0; fi
-  done
-  return 1
-}
+ln_command_of() { ln_started ln_commands "$1"; }
 
 # Wait up to $2 seconds for every process of group $1 to end.
 ln_wait_gone() {

@@ -264,3 +264,14 @@ def robot_stack_publishers(node: Any, human: str = 'human') -> tuple[Any, Any, A
             node.create_publisher(PoseStamped, f'{human}/pose', 10),
             node.create_publisher(TwistStamped, f'{human}/twist', 10),
             node.create_publisher(PoseStamped, 'goal_pose', latched))
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Return {'ego.markup': 1.05, ...} of nested parameter mappings (a params file's)."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f'{prefix}{key}.'))
+        else:
+            out[f'{prefix}{key}'] = value
+    return out

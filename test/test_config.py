@@ -14,7 +14,7 @@ import re
 
 from legible_nav.core.params import field_spec, method_preset, PlannerParams, with_overrides
 import pytest
-from ros_harness import in_process_planner
+from ros_harness import flatten, in_process_planner
 import yaml
 
 
@@ -38,17 +38,6 @@ def schema_fields(params, prefix=''):
             out.update(schema_fields(value, f'{prefix}{f.name}.'))
         else:
             out[f'{prefix}{f.name}'] = (f, value)
-    return out
-
-
-def flatten(tree, prefix=''):
-    """{'ego.markup': 1.05, ...} of nested YAML mappings."""
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(flatten(value, f'{prefix}{key}.'))
-        else:
-            out[f'{prefix}{key}'] = value
     return out
 
 

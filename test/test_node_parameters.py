@@ -15,6 +15,7 @@ import re
 from typing import Any
 
 import pytest
+from ros_harness import flatten
 import yaml
 
 
@@ -171,26 +172,15 @@ def test_a_dumped_planner_parameter_file_starts_a_planner_with_the_same_values(
                                    default_flow_style=False))
     second = start_node('planner', '-r', '__ns:=/second', '--params-file', str(dump_file))
     again = ParameterClient(ros_node, '/second/planner', second).python_values()
-    for key, value in flat_mapping(params).items():
+    for key, value in flatten(params).items():
         assert again[key] == value, (key, again[key], value)
     assert second.running, second.output()
-
-
-def flat_mapping(tree: dict, prefix: str = '') -> dict[str, Any]:
-    """Return {'ego.markup': 1.05, ...} of nested mappings."""
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(flat_mapping(value, f'{prefix}{key}.'))
-        else:
-            out[f'{prefix}{key}'] = value
-    return out
 
 
 def flat_params(path: Path) -> dict[str, Any]:
     """Return {dotted name: value} a params file sets, under its one top-level key."""
     (section,) = yaml.safe_load(path.read_text()).values()
-    return flat_mapping(section['ros__parameters'])
+    return flatten(section['ros__parameters'])
 
 
 @pytest.mark.parametrize('path', ['planner.yaml', 'simulator.yaml'])
