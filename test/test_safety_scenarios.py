@@ -7,6 +7,7 @@ limits, the command guard's promise step by step, and progress where there is ro
 paper's ``ours`` is run on the first case to show what the safety behaviour changes.
 """
 
+import functools
 from pathlib import Path
 
 from legible_nav.core.params import method_preset
@@ -35,7 +36,9 @@ CASES = [
 ]
 
 
+@functools.lru_cache(maxsize=None)
 def episode(name, human, method='ours_safe'):
+    """Return a scenario file's closed-loop result; cached, both tests of a case read it."""
     scenario = load_scenario_file(SCENARIOS / f'{name}.yaml')
     return run_episode(scenario, make_robot_policy(method), human, seed=0, method=method)
 
