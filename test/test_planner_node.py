@@ -141,8 +141,11 @@ class FakeWorld:
 
 
 def test_planner_publishes_bounded_commands_at_its_rate(start_node, ros_node):
+    # A longer odom_timeout: a pause of this test process's publishing thread under load
+    # (once in a CI run: a zero command, odometry over 0.5 s old) is not what this test is
+    # about; test_planner_stops_without_goal_or_fresh_odometry_... pins the timeout.
     planner = start_node('planner', '--params-file', PLANNER_YAML,
-                         '-p', 'cmd_vel_stamped:=false')
+                         '-p', 'cmd_vel_stamped:=false', '-p', 'odom_timeout:=2.0')
     world = FakeWorld(ros_node, stamped=False)
     world.wait_for_planner(planner)
     world.send_goal()
