@@ -251,7 +251,7 @@ class CommandGuard:
         if margin.min() >= 0.0:
             return plan, GuardReport('clear')
         worst = int(np.argmin(margin))
-        decel = min(max(-float(x0[3]) / p.dt, -lim.accel_max), lim.accel_max)
+        decel = float(braking_control(x0, p)[1])       # the first step of braking to rest
         best = None
         for omega in (float(omegas[0]), 0.0, lim.omega_max, -lim.omega_max):
             turn = np.full(p.horizon, omega)
