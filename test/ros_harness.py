@@ -217,6 +217,26 @@ class RosTestNode:
                 raise AssertionError(f'timed out after {timeout} s waiting for {what}')
             time.sleep(0.02)
 
+    def call(self, client: Any, request: Any, timeout: float, what: str,
+             attempts: int = 3) -> Any:
+        """
+        Call a service whose request can be repeated; send it again if no answer comes.
+
+        A reply can be lost when the request goes out just after discovery, before the
+        server's reply writer has matched this client (Fast DDS): the future then never
+        completes, so each attempt waits timeout s and the request is sent again.
+        """
+        for attempt in range(1, attempts + 1):
+            future = client.call_async(request)
+            try:
+                self.wait_for(future.done, timeout, f'{what} (attempt {attempt})')
+                return future.result()
+            except AssertionError:
+                client.remove_pending_request(future)
+                if attempt == attempts or self._errors:
+                    raise
+        raise AssertionError(f'no answer to {what}')
+
     def close(self) -> None:
         """Stop the spin thread, destroy the node and shut the context down."""
         import rclpy

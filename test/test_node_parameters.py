@@ -51,9 +51,7 @@ class ParameterClient:
                           f'{self.node_name}/{kind}:\n{self.process.output()}')
         assert self.process.running, self.process.output()
         request = client.srv_type.Request(**fields)
-        future = client.call_async(request)
-        self.ros.wait_for(future.done, 10, f'the answer of {self.node_name}/{kind}')
-        return future.result()
+        return self.ros.call(client, request, 10, f'the answer of {self.node_name}/{kind}')
 
     def names(self) -> list[str]:
         """Return every parameter the node lists, sorted (as ros2 param dump asks for them)."""

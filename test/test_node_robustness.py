@@ -189,9 +189,8 @@ class ParameterClient:
             assert client.wait_for_service(timeout_sec=20), client.srv_name
 
     def _call(self, client, request):
-        future = client.call_async(request)
-        self.ros.wait_for(future.done, 10, f'{client.srv_name} to answer')
-        return future.result()
+        # Setting the same values again is harmless, so a lost reply is asked for again.
+        return self.ros.call(client, request, 10, f'{client.srv_name} to answer')
 
     def set_parameters(self, **values) -> list:
         from rcl_interfaces.srv import SetParameters
