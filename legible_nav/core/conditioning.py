@@ -23,6 +23,7 @@ import math
 
 from legible_nav.core import dynamics
 from legible_nav.core.datatypes import Observation, PlanResult, Wall
+from legible_nav.core.obstacles import StaticObstacles
 import numpy as np
 
 
@@ -68,7 +69,15 @@ def leave_out_far_agents(obs: Observation, reach: float, horizon_s: float = 0.0,
     obstacle_dist = np.hypot(*(obs.obstacles[:, :2] - origin).T) if len(obs.obstacles) \
         else np.zeros(0)
     obstacles = obstacle_dist <= reach + obs.obstacles[:, 2]
-    if humans.all() and peripheral.all() and obstacles.all():
+    # static geometry is kept where some kept agent's plan can reach it, unnamed (a costmap
+    # has thousands of cells)
+    farthest = float(np.max(np.hypot(*(obs.human_states[humans, :2] - origin).T),
+                            initial=0.0)) if len(obs.human_states) else 0.0
+    static = StaticObstacles(obs.obstacle_points, obs.obstacle_polygons).within(
+        origin, reach + farthest)
+    static_kept = len(static.points) == len(obs.obstacle_points) and \
+        len(static.polygons) == len(obs.obstacle_polygons)
+    if humans.all() and peripheral.all() and obstacles.all() and static_kept:
         return FarAgents(obs, np.arange(len(obs.human_states)), [])
     left_out = ([f'human_{i}' for i in np.flatnonzero(~humans)]
                 + [f'peripheral_{i}' for i in np.flatnonzero(~peripheral)]
@@ -77,7 +86,8 @@ def leave_out_far_agents(obs: Observation, reach: float, horizon_s: float = 0.0,
     kept = Observation(robot_state=obs.robot_state, robot_goal=obs.robot_goal,
                        human_states=obs.human_states[humans], human_goals=goals,
                        peripheral_states=obs.peripheral_states[peripheral], walls=obs.walls,
-                       obstacles=obs.obstacles[obstacles])
+                       obstacles=obs.obstacles[obstacles], obstacle_points=static.points,
+                       obstacle_polygons=static.polygons)
     return FarAgents(kept, np.flatnonzero(humans), left_out)
 
 
@@ -154,9 +164,12 @@ class PlanningFrame:
         walls = tuple(_shifted_wall(w, o) for w in obs.walls)
         obstacles = obs.obstacles.copy()
         obstacles[:, :2] -= o
+        points = obs.obstacle_points.copy()
+        points[:, :2] -= o
         return Observation(robot_state=robot, robot_goal=goal, human_states=humans,
                            human_goals=goals, peripheral_states=peripheral, walls=walls,
-                           obstacles=obstacles)
+                           obstacles=obstacles, obstacle_points=points,
+                           obstacle_polygons=tuple(p - o for p in obs.obstacle_polygons))
 
     def restore(self, result: PlanResult) -> PlanResult:
         """Map result (from ``local()``) back to the caller's frame, in place; return it."""
@@ -212,7 +225,8 @@ def check_finite(obs: Observation) -> None:
     """Raise InvalidObservation naming the first non-finite input (or a negative radius)."""
     arrays = (('robot_state', obs.robot_state), ('robot_goal', obs.robot_goal),
               ('human_states', obs.human_states), ('peripheral_states', obs.peripheral_states),
-              ('obstacles', obs.obstacles))
+              ('obstacles', obs.obstacles), ('obstacle_points', obs.obstacle_points))
+    arrays += tuple(('obstacle_polygons', p) for p in obs.obstacle_polygons)
     # One sum per array: finite sums (nearly always) mean finite entries; only otherwise is
     # each array searched (a sum can also overflow: then nothing is found and nothing raised).
     if not math.isfinite(sum(float(np.sum(value)) for _, value in arrays)):
@@ -228,3 +242,9 @@ def check_finite(obs: Observation) -> None:
     if len(obs.obstacles) and obs.obstacles[:, 2].min() < 0.0:
         raise InvalidObservation(f'obstacle radii must be >= 0, got '
                                  f'{obs.obstacles[:, 2].tolist()}')
+    if len(obs.obstacle_points) and obs.obstacle_points[:, 2].min() < 0.0:
+        raise InvalidObservation('obstacle point radii must be >= 0')
+    for polygon in obs.obstacle_polygons:
+        if len(polygon) < 2:
+            raise InvalidObservation(f'an obstacle polygon needs two vertices or more, got '
+                                     f'{polygon.tolist()}')

@@ -56,6 +56,11 @@ class Observation:
     # (K, 3) static discs [x, y, radius]: something known to be there that is not tracked (a
     # person whose track went bad); every agent keeps its own radius from each disc's edge
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # static geometry (a building, furniture, what a laser sees), kept out of every agent's
+    # plan by half-plane rows (obstacles.py): points (P, 3) [x, y, radius] (radius 0 a laser
+    # return, half a cell a costmap cell) and polygons (V, 2) (two vertices: a thin wall)
+    obstacle_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    obstacle_polygons: tuple[np.ndarray, ...] = ()
 
     def __post_init__(self) -> None:
         self.robot_state = np.asarray(self.robot_state, float).reshape(4)
@@ -71,6 +76,12 @@ class Observation:
         self.peripheral_states = np.asarray(self.peripheral_states, float).reshape(-1, 4)
         self.walls = tuple(self.walls)
         self.obstacles = np.asarray(self.obstacles, float).reshape(-1, 3)
+        points = np.asarray(self.obstacle_points, float)
+        if points.ndim == 2 and points.shape[1] == 2:
+            points = np.column_stack([points, np.zeros(len(points))])
+        self.obstacle_points = points.reshape(-1, 3)
+        self.obstacle_polygons = tuple(np.asarray(p, float).reshape(-1, 2)
+                                       for p in self.obstacle_polygons)
 
 
 @dataclass

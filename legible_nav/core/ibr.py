@@ -18,6 +18,7 @@ import time
 from legible_nav.core.conditioning import nearer_far_agents
 from legible_nav.core.deadline import Deadline
 from legible_nav.core.inconvenience import inconvenience_budget, relative_inconvenience
+from legible_nav.core.obstacles import NO_OBSTACLES, StaticObstacles, StaticRows
 from legible_nav.core.params import PlannerParams
 from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
                                   straight_line_guess, Trajectory)
@@ -45,9 +46,12 @@ class IBRProblem:
     other_states: np.ndarray     # (H, 4) modelled agents
     other_goals: np.ndarray      # (H, 3)
     peripheral: np.ndarray       # (P, N+1, 2) predicted positions of peripheral agents
-    ego_walls: np.ndarray        # (W, 3) half-plane rows for the ego
-    other_walls: np.ndarray      # (W, 3) half-plane rows for the modelled agents
+    # (W, 3) half-plane rows, or with static obstacles StaticRows (rows per step), for the
+    # ego and for the modelled agents (each keeps its own clearance)
+    ego_walls: np.ndarray | StaticRows
+    other_walls: np.ndarray | StaticRows
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))   # [x, y, radius]
+    static: StaticObstacles = NO_OBSTACLES     # the geometry behind the StaticRows
 
     def obstacle_positions(self, horizon: int) -> np.ndarray:
         """Return the obstacles as (K, N+1, 2) positions: where they are, at every step."""
@@ -196,7 +200,7 @@ class IBRSolver:
                 [self.name] + [opt.name for opt in self.other_opts[:n_h]],
                 np.concatenate([problem.x0[None], problem.other_states]),
                 np.concatenate([problem.goal[None], problem.other_goals]),
-                np.stack([problem.ego_walls] + [problem.other_walls] * n_h),
+                [problem.ego_walls] + [problem.other_walls] * n_h,
                 [ego_guess] + guesses, log)
             deadline.ideals_s = time.perf_counter() - tic
             if together is not None:

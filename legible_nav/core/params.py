@@ -247,6 +247,10 @@ class SafetyParams:
     slack_penalty: float = field(default=1e4, metadata=spec(
         0.0, 1e7, doc='exact penalty per metre of collision slack in the re-solve, so that '
         'passing through a person never costs less than going round'))
+    obstacle_stop_distance: float = field(default=0.45, metadata=spec(
+        0.0, 10.0, doc='the command guard: the robot brakes rather than bring its centre '
+        'closer than this to a static obstacle surface (m; below the clearance of the plan, '
+        'collision_radius / 2, so that a plan along a wall does not trip it)'))
     stop_radius: float = field(default=0.8, metadata=spec(
         0.0, 10.0, high_field='radius', doc='the command guard: the robot brakes rather '
         'than come closer than this to a person where the person is (m, centre to centre), '
@@ -281,6 +285,12 @@ class PlannerParams:
     wall_slack_weight: float = field(default=1e4, metadata=spec(
         0.0, 1e9, low_open=True, doc='weight of the wall-constraint slack (heavy, so walls '
         'hold unless infeasible)'))
+    obstacle_rows: int = field(default=3, metadata=spec(
+        0, 20, doc='half-plane rows per step for static obstacles (points, polygons): the '
+        'nearest surface and the nearest ones it does not cover'))
+    obstacle_reach: float = field(default=1.0, metadata=spec(
+        0.0, 20.0, low_open=True, doc='static obstacle surfaces farther than this beyond '
+        'the clearance from a step of the plan (m) make no row'))
     max_planning_ms: float = field(default=0.0, metadata=spec(
         0.0, 1e6, doc='deadline per planning step (ms): no IBR round starts that would end '
         'after it; 0 = none'))

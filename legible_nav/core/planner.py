@@ -18,6 +18,7 @@ from legible_nav.core.datatypes import (Observation, PlanDiagnostics, PlanResult
                                         SOLVED_STATUSES)
 from legible_nav.core.deadline import Deadline
 from legible_nav.core.ibr import IBRProblem, IBRResult, IBRSolver
+from legible_nav.core.obstacles import StaticObstacles, StaticRows
 from legible_nav.core.params import Limits, method_preset, PlannerParams
 from legible_nav.core.prediction import (constant_velocity_positions, constant_velocity_states,
                                          inferred_goal)
@@ -34,6 +35,10 @@ INTERACTION_MARGIN = 5.0
 # A measured speed this far (m/s) or less outside the limits is round-off (of the QP's speed
 # bounds, or of a simulated human's noise), not worth a message.
 SPEED_TOLERANCE = 1e-3
+
+
+# m between the samples of a static obstacle's edges that the command guard checks
+GUARD_SPACING = 0.02
 
 
 def interaction_reach(params: PlannerParams) -> tuple[float, float, float]:
@@ -92,7 +97,9 @@ class Planner:
         validate_observation(world)
         # Robot-centred, wrapped headings: the same problem, well scaled (conditioning.py).
         frame = PlanningFrame(world)
-        problem = self._problem(frame.local())
+        local = frame.local()
+        static = StaticObstacles(local.obstacle_points, local.obstacle_polygons)
+        problem = self._problem(local, static)
         notes = []
         speed = float(problem.x0[3])
         if not p.limits.v_min - SPEED_TOLERANCE <= speed <= p.limits.v_max + SPEED_TOLERANCE:
@@ -144,14 +151,21 @@ class Planner:
         humans = problem.other_states
         walking = humans[:, 3:4] * np.column_stack([np.cos(humans[:, 2]), np.sin(humans[:, 2])])
         peripheral_velocity = (problem.peripheral[:, 1] - problem.peripheral[:, 0]) / p.dt
+        # static surfaces within the braking path's reach, edges sampled finely enough that
+        # no part of one is missed by more than a centimetre
+        reach = abs(float(problem.x0[3])) * p.horizon * p.dt + p.safety.radius
+        surface = problem.static.surface_samples(problem.x0[:2], reach, GUARD_SPACING)
+        n_o, n_s = len(problem.obstacles), len(surface)
         bodies = Bodies.of(
             [f'human_{i}' for i in range(n_h)] + [f'peripheral_{i}' for i in range(n_p)]
-            + [f'obstacle_{i}' for i in range(len(problem.obstacles))],
-            np.concatenate([humans[:, :2], problem.peripheral[:, 0], problem.obstacles[:, :2]]),
+            + [f'obstacle_{i}' for i in range(n_o)] + ['a static obstacle'] * n_s,
+            np.concatenate([humans[:, :2], problem.peripheral[:, 0], problem.obstacles[:, :2],
+                            surface[:, :2]]),
             np.concatenate([np.zeros(n_h + n_p),
-                            problem.obstacles[:, 2] - p.ego.collision_radius / 2]),
-            np.concatenate([walking, peripheral_velocity,
-                            np.zeros((len(problem.obstacles), 2))]))
+                            problem.obstacles[:, 2] - p.ego.collision_radius / 2,
+                            surface[:, 2] + p.safety.obstacle_stop_distance
+                            - p.safety.stop_radius]),
+            np.concatenate([walking, peripheral_velocity, np.zeros((n_o + n_s, 2))]))
         plan = Trajectory(out.robot_states, out.robot_controls)
         chosen, report = self.guard.check(problem.x0, plan, bodies)
         out.diagnostics.guard = report.action
@@ -171,7 +185,7 @@ class Planner:
             paths[i] = path
         return paths
 
-    def _problem(self, obs: Observation) -> IBRProblem:
+    def _problem(self, obs: Observation, static: StaticObstacles) -> IBRProblem:
         """Return IBR's input from an observation in the planning frame."""
         p = self.params
         x0 = obs.robot_state.copy()
@@ -183,10 +197,19 @@ class Planner:
         else:
             human_goals = np.array([inferred_goal(h) for h in humans]).reshape(-1, 3)
         peripheral = constant_velocity_positions(obs.peripheral_states, p.horizon, p.dt)
-        ego_walls = wall_rows(obs.walls, p.ego.collision_radius / 2)
-        other_walls = wall_rows(obs.walls, p.other.collision_radius / 2)
+        ego_walls = self._static_rows(obs, static, p.ego.collision_radius / 2)
+        other_walls = self._static_rows(obs, static, p.other.collision_radius / 2)
         return IBRProblem(x0, goal, humans, human_goals, peripheral, ego_walls, other_walls,
-                          obs.obstacles.copy())
+                          obs.obstacles.copy(), static)
+
+    def _static_rows(self, obs: Observation, static: StaticObstacles, clearance: float
+                     ) -> np.ndarray | StaticRows:
+        """Return an agent's wall rows, with its obstacle rows when there are obstacles."""
+        walls = wall_rows(obs.walls, clearance)
+        if not len(static) or self.params.obstacle_rows == 0:
+            return walls
+        return StaticRows(walls, static, clearance, self.params.obstacle_rows,
+                          self.params.obstacle_reach)
 
     def _diagnostics(self, result: IBRResult) -> PlanDiagnostics:
         """Return what IBR did: its solves, rounds, inconvenience, and what the deadline left."""

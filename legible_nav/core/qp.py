@@ -145,7 +145,8 @@ class TrajectoryQP:
 
         x0 (4,): measured state. goal (3,): [gx, gy, heading]. lin_states (N+1, 4) with row 0
         equal to x0; lin_controls (N, 2). others (M, N+1, 2): the other agents' planned
-        positions. walls (W, 3): rows [nx, ny, b] meaning n . p >= b. budget: the bound on
+        positions. walls (W, 3) or per step (W, N, 3): rows [nx, ny, b] meaning n . p >= b.
+        budget: the bound on
         the convenience c; budget_lin (N+1, 4): the states the budget row is linearised at;
         budget_multiplier: the current estimate of its Lagrange multiplier (SQP Hessian term).
         soft_budget: let the budget slack (exact penalty BUDGET_SLACK_PENALTY) take up a
@@ -169,7 +170,7 @@ class TrajectoryQP:
         Solve the B independent problems side by side, one linearisation each.
 
         As ``solve``, with a leading block axis: x0 (B, 4), goal (B, 3), lin_states
-        (B, N+1, 4), lin_controls (B, N, 2), walls (B, W, 3). Returns the states
+        (B, N+1, 4), lin_controls (B, N, 2), walls (B, W, 3) or (B, W, N, 3). Returns the states
         (B, N+1, 4) and controls (B, N, 2) of all blocks and each block's solution (views
         of those; status and OSQP's counts are the QP's). Passing the returned states back
         as lin_states linearises at this QP's own answer (its warm start is kept).
@@ -294,10 +295,19 @@ class TrajectoryQP:
             (r2 + dist2 + 2.0 * np.einsum('mtk,mtk->mt', diff, oth)) * scale).ravel()
 
     def _write_walls(self, walls: np.ndarray) -> None:
-        """Write the wall rows n . p_t + s >= b of every block; walls (B, W, 3)."""
+        """
+        Write the wall rows n . p_t + s >= b of every block.
+
+        walls (B, W, 3): the same rows at every step; (B, W, N, 3): rows per step (static
+        obstacles, obstacles.py).
+        """
         rows = self.layout.rows
-        self.ax_work[self.positions.wall] = walls[:, :, None, :2]
-        self.lo2[:, rows.wall:rows.wall_slack] = np.repeat(walls[:, :, 2], self.N, axis=1)
+        if walls.ndim == 3:
+            self.ax_work[self.positions.wall] = walls[:, :, None, :2]
+            self.lo2[:, rows.wall:rows.wall_slack] = np.repeat(walls[:, :, 2], self.N, axis=1)
+            return
+        self.ax_work[self.positions.wall] = walls[..., :2]
+        self.lo2[:, rows.wall:rows.wall_slack] = walls[..., 2].reshape(len(walls), -1)
 
     def _write_linear_cost(self, goal: np.ndarray, lin_states: np.ndarray,
                            lin_controls: np.ndarray) -> None:

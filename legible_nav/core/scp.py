@@ -19,6 +19,7 @@ from typing import Sequence
 from legible_nav.core import dynamics
 from legible_nav.core.datatypes import QPStat, SOLVED_STATUSES
 from legible_nav.core.inconvenience import convenience, goal_vector
+from legible_nav.core.obstacles import rows_at, StaticRows
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
 from legible_nav.core.qp import QPSolution, TrajectoryQP
 from legible_nav.core.qp_layout import QPShape
@@ -171,29 +172,36 @@ class SideBySideIdeals:
         self._qps.clear()
 
     def solve(self, names: Sequence[str], x0: np.ndarray, goals: np.ndarray,
-              walls: np.ndarray, inits: Sequence[Trajectory], log: SolveLog | None = None
-              ) -> list[Trajectory] | None:
+              walls: Sequence[np.ndarray | StaticRows], inits: Sequence[Trajectory],
+              log: SolveLog | None = None) -> list[Trajectory] | None:
         """
         Every agent's ideal plan by ``self.iterations`` SCP iterations from ``inits``.
 
-        x0 (B, 4), goals (B, 3), walls (B, W, 3): one row per agent, in ``names`` order
-        (B >= 2). None when a QP fails: the caller then solves each problem alone, so one
-        agent's failure does not decide the others' plans.
+        x0 (B, 4), goals (B, 3), walls: each agent's (W, 3) rows or ``StaticRows`` (of one
+        count W), in ``names`` order (B >= 2). None when a QP fails: the caller then solves
+        each problem alone, so one agent's failure does not decide the others' plans.
         """
         n_agents = len(inits)
-        key = (n_agents, walls.shape[1])
+        n_walls = len(walls[0])
+        key = (n_agents, n_walls)
         qp = self._qps.get(key)
         if qp is None:
             costs = self.costs[:1] + [self.costs[-1]] * (n_agents - 1)
-            qp = TrajectoryQP(QPShape(self.horizon, 0, walls.shape[1], False, n_agents),
+            qp = TrajectoryQP(QPShape(self.horizon, 0, n_walls, False, n_agents),
                               costs, self.limits, self.dt, self.settings,
                               self.wall_slack_weight)
             self._qps[key] = qp
         states = np.stack([t.states for t in inits])
         controls = np.stack([t.controls for t in inits])
         label = ','.join(names)
+        per_step = any(isinstance(w, StaticRows) for w in walls)
+        rows = None if per_step else np.stack(walls)
         for _ in range(self.iterations):
-            states, controls, sols = qp.solve_blocks(x0, goals, states, controls, walls)
+            if per_step:
+                rows = np.stack([np.broadcast_to(r[:, None], (len(r), self.horizon, 3))
+                                 if r.ndim == 2 else r
+                                 for r in (rows_at(w, s) for w, s in zip(walls, states))])
+            states, controls, sols = qp.solve_blocks(x0, goals, states, controls, rows)
             _record(log, label, 'ideal', sols[0])    # (status and counts are the QP's)
             if sols[0].status not in SOLVED_STATUSES:
                 return None
@@ -230,7 +238,8 @@ class SCPAgent:
         """Paper Problem 3 by ``ideal_iterations`` SCP iterations from ``init``."""
         current = init
         for _ in range(iterations or self.cost.ideal_iterations):
-            nxt = self._ideal_iteration(x0, goal, walls, current, log)
+            nxt = self._ideal_iteration(x0, goal, rows_at(walls, current.states), current,
+                                        log)
             if nxt is None:
                 return Trajectory(current.states, current.controls, ok=False)
             current = nxt
@@ -250,8 +259,8 @@ class SCPAgent:
         radii = self.collision_radii(len(others), radii)
         current = init
         for _ in range(iterations or self.cost.follower_iterations):
-            nxt = self._follower_iteration(x0, goal, walls, others, current, budget, log,
-                                           radii)
+            nxt = self._follower_iteration(x0, goal, rows_at(walls, current.states), others,
+                                           current, budget, log, radii)
             if nxt is None:
                 return Trajectory(current.states, current.controls, ok=False)
             current = nxt

@@ -12,6 +12,10 @@ A scenario file::
     peripheral:                        # optional agents that keep their velocity
       - {start: [x, y, theta, v]}
     goal_tolerance: 0.0                # optional: end when every agent is this close (0: never)
+    obstacles:                         # optional static obstacles every agent avoids
+      - {polygon: [[x, y], [x, y], [x, y], ...]}      # two vertices: a thin wall
+      - {circle: {center: [x, y], radius: r}}
+    route: [[x, y], [x, y], ...]       # optional route for the robot; last point = its goal
 
 A goal may carry a third entry, the heading wanted at the goal; without it the agent's start
 heading is used, as in the reference (the budget's goal term g = [gx, gy, theta_start, 0]).
@@ -25,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from legible_nav.core.datatypes import Wall
+import numpy as np
 import yaml
 
 
@@ -67,6 +72,17 @@ class Scenario:
     duration: float = 5.0
     goal_tolerance: float = 0.0
     extra: dict = field(default_factory=dict, compare=False)
+    polygons: tuple[tuple[tuple[float, float], ...], ...] = ()
+    circles: tuple[tuple[float, float, float], ...] = ()      # (x, y, radius)
+    route: tuple[tuple[float, float], ...] = ()
+
+    def obstacle_points(self) -> np.ndarray:
+        """Return the circles as (K, 3) obstacle points [x, y, radius] (Observation)."""
+        return np.array(self.circles, float).reshape(-1, 3)
+
+    def obstacle_polygons(self) -> tuple[np.ndarray, ...]:
+        """Return the polygons as (V, 2) arrays (Observation)."""
+        return tuple(np.array(p, float) for p in self.polygons)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -83,6 +99,9 @@ class Scenario:
             'walls': [{'p1': list(w.p1), 'p2': list(w.p2), 'free_side': list(w.free_side)}
                       for w in self.walls],
             'peripheral': [{'start': list(p.start)} for p in self.peripheral],
+            'obstacles': [{'polygon': [list(v) for v in p]} for p in self.polygons]
+            + [{'circle': {'center': [x, y], 'radius': r}} for x, y, r in self.circles],
+            'route': [list(p) for p in self.route],
         }
 
 
@@ -120,7 +139,7 @@ def scenario_from_dict(data: dict[str, Any], name: str = 'scenario') -> Scenario
     if not isinstance(data, dict):
         raise ValueError('a scenario must be a mapping with keys robot and humans')
     known = {'name', 'duration', 'robot', 'humans', 'walls', 'peripheral', 'goal_tolerance',
-             'description'}
+             'description', 'obstacles', 'route'}
     unknown = set(data) - known
     if unknown:
         raise ValueError(f'unknown scenario keys: {sorted(unknown)} (known: {sorted(known)})')
@@ -152,11 +171,47 @@ def scenario_from_dict(data: dict[str, Any], name: str = 'scenario') -> Scenario
             peripheral.append(AgentSpec.make(p['start'], p.get('goal')))
         except (KeyError, TypeError) as err:
             raise ValueError(f'peripheral[{i}] needs start: {err}') from None
+    polygons, circles = _obstacles(data.get('obstacles') or [])
+    route = tuple(_pair(p, f'route[{i}]') for i, p in enumerate(data.get('route') or []))
+    if route and math.hypot(route[-1][0] - robot.goal[0], route[-1][1] - robot.goal[1]) > 1e-6:
+        raise ValueError(f'the last point of route, {list(route[-1])}, must be the robot goal '
+                         f'{list(robot.goal[:2])}')
     return Scenario(name=str(data.get('name', name)), robot=robot, humans=tuple(humans),
                     walls=tuple(walls), peripheral=tuple(peripheral),
                     duration=float(data.get('duration', 5.0)),
                     goal_tolerance=float(data.get('goal_tolerance', 0.0)),
-                    extra={'description': data.get('description', '')})
+                    extra={'description': data.get('description', '')},
+                    polygons=polygons, circles=circles, route=route)
+
+
+def _obstacles(entries: Any) -> tuple[tuple, tuple]:
+    """Return (polygons, circles) from the scenario's ``obstacles`` list (errors name it)."""
+    if not isinstance(entries, list):
+        raise ValueError('obstacles must be a list of {polygon: ...} or {circle: ...}')
+    polygons, circles = [], []
+    for i, entry in enumerate(entries):
+        what = f'obstacles[{i}]'
+        if not isinstance(entry, dict) or len(entry) != 1 or \
+                next(iter(entry)) not in ('polygon', 'circle'):
+            raise ValueError(f'{what} must be {{polygon: [[x, y], ...]}} or '
+                             f'{{circle: {{center: [x, y], radius: r}}}}, got {entry}')
+        if 'polygon' in entry:
+            vertices = entry['polygon']
+            if not isinstance(vertices, list) or len(vertices) < 2:
+                raise ValueError(f'{what}.polygon needs at least two [x, y] vertices')
+            polygons.append(tuple(_pair(v, f'{what}.polygon[{k}]')
+                                  for k, v in enumerate(vertices)))
+            continue
+        circle = entry['circle']
+        try:
+            center = _pair(circle['center'], f'{what}.circle.center')
+            radius = float(circle['radius'])
+        except (KeyError, TypeError) as err:
+            raise ValueError(f'{what}.circle needs center and radius: {err}') from None
+        if not (math.isfinite(radius) and radius > 0):
+            raise ValueError(f'{what}.circle.radius must be > 0 m, got {circle["radius"]}')
+        circles.append((center[0], center[1], radius))
+    return tuple(polygons), tuple(circles)
 
 
 def load_scenario_file(path: str | Path) -> Scenario:

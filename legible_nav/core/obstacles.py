@@ -1,0 +1,351 @@
+"""
+Static obstacles of any shape, and the half-plane rows that keep each agent's plan out of them.
+
+A place is given as points with a radius (a laser return has radius 0, a costmap cell half
+its size, a round pillar its radius) and polygons (furniture, wall segments; two vertices
+make a thin wall). Each agent's QP keeps a clearance (collision_radius / 2) from every
+surface through a few half-plane rows per step, n . p_t >= n . q + clearance, q the nearest
+surface point to the step's linearisation point and n the direction from q to that point,
+like the tangent of the collision rows. Only the relevant few enter (``halfplanes``): the
+nearest surface point gives the first row, every candidate behind that row's plane is
+covered by it, and the nearest uncovered one gives the next. A linearisation that passes
+through an obstacle would make rows on both of its sides, so the steps from the first one
+whose path crosses an obstacle take their rows at the last step before it (the plan stops
+in front and slides along the surface instead of jumping through it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+# A path segment passing this close (m) to a point's surface crosses the obstacle: laser
+# returns of one wall are at most 0.17 m apart (360 beams at 10 m), so a path between two
+# of them passes within 0.09 m of one.
+CROSSING_GAP = 0.1
+# The nearest points looked at per step (then screened to the rows).
+NEAREST_POINTS = 8
+# An unused row: 0 . p >= -OSQP's infinity.
+INACTIVE_BOUND = -1e30
+
+
+def _as_points(points: np.ndarray | Sequence | None) -> np.ndarray:
+    """Return points as a float (P, 3) array [x, y, radius] (radius 0 if not given)."""
+    if points is None:
+        return np.zeros((0, 3))
+    arr = np.asarray(points, float)
+    if arr.size == 0:
+        return np.zeros((0, 3))
+    if arr.ndim != 2 or arr.shape[1] not in (2, 3):
+        raise ValueError(f'obstacle points take rows [x, y] or [x, y, radius], got shape '
+                         f'{arr.shape}')
+    if arr.shape[1] == 2:
+        arr = np.column_stack([arr, np.zeros(len(arr))])
+    if np.any(arr[:, 2] < 0):
+        raise ValueError('obstacle point radii must be >= 0')
+    return arr
+
+
+def _as_polygon(vertices: np.ndarray | Sequence) -> np.ndarray:
+    """Return a polygon as a float (V, 2) array of at least two vertices."""
+    arr = np.asarray(vertices, float)
+    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) < 2:
+        raise ValueError(f'an obstacle polygon takes at least two [x, y] vertices, got shape '
+                         f'{arr.shape}')
+    return arr
+
+
+def polygon_edges(polygon: np.ndarray) -> np.ndarray:
+    """Return the (S, 2, 2) edges of a polygon (closed if it has three or more vertices)."""
+    if len(polygon) == 2:
+        return polygon[None].copy()
+    return np.stack([polygon, np.roll(polygon, -1, axis=0)], axis=1)
+
+
+def inside_polygon(polygon: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Tell for each of positions (T, 2) whether it is inside the polygon (even-odd rule)."""
+    if len(polygon) < 3:
+        return np.zeros(len(positions), bool)
+    a = polygon[None, :, :]
+    b = np.roll(polygon, -1, axis=0)[None, :, :]
+    p = positions[:, None, :]
+    straddles = (a[..., 1] > p[..., 1]) != (b[..., 1] > p[..., 1])
+    dy = np.where(straddles, b[..., 1] - a[..., 1], 1.0)
+    x_cross = a[..., 0] + (p[..., 1] - a[..., 1]) * (b[..., 0] - a[..., 0]) / dy
+    return (np.count_nonzero(straddles & (p[..., 0] < x_cross), axis=1) % 2) == 1
+
+
+def _nearest_on_segments(positions: np.ndarray, edges: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Return the nearest point (T, S, 2) on each edge (S, 2, 2) and its distance (T, S)."""
+    a = edges[None, :, 0]
+    d = edges[None, :, 1] - a
+    length2 = np.maximum(np.einsum('tsk,tsk->ts', d, d), 1e-18)
+    along = np.clip(np.einsum('tsk,tsk->ts', positions[:, None] - a, d) / length2, 0.0, 1.0)
+    nearest = a + along[..., None] * d
+    offset = positions[:, None] - nearest
+    return nearest, np.sqrt(np.einsum('tsk,tsk->ts', offset, offset))
+
+
+def _segments_cross(p: np.ndarray, q: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Tell for each path segment p_t -> q_t (T, 2) whether it crosses any edge (S, 2, 2)."""
+    a, b = edges[None, :, 0], edges[None, :, 1]
+    p, q = p[:, None], q[:, None]
+
+    def side(o, u, v):
+        return (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) \
+            - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
+
+    d1, d2 = side(a, b, p), side(a, b, q)
+    d3, d4 = side(p, q, a), side(p, q, b)
+    return ((d1 * d2 <= 0) & (d3 * d4 <= 0) & ~((d1 == 0) & (d2 == 0))).any(axis=1)
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Surface points near positions: where (T, C, 2), outward normals, signed distances."""
+
+    surface: np.ndarray       # (T, C, 2)
+    normal: np.ndarray        # (T, C, 2) unit, from the surface towards the position
+    distance: np.ndarray      # (T, C) from the position to the surface (< 0: inside)
+
+
+@dataclass(frozen=True, eq=False)
+class StaticObstacles:
+    """Static points with radii and polygons, with the queries the planner and simulator ask."""
+
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))    # (P, 3)
+    polygons: tuple[np.ndarray, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'points', _as_points(self.points))
+        object.__setattr__(self, 'polygons', tuple(_as_polygon(p) for p in self.polygons))
+        edges = [polygon_edges(p) for p in self.polygons]
+        object.__setattr__(self, 'edges', np.concatenate(edges) if edges
+                           else np.zeros((0, 2, 2)))
+        object.__setattr__(self, '_tree',
+                           cKDTree(self.points[:, :2]) if len(self.points) else None)
+
+    def __len__(self) -> int:
+        """Count the points and polygons."""
+        return len(self.points) + len(self.polygons)
+
+    def shifted(self, origin: np.ndarray) -> StaticObstacles:
+        """Return the same obstacles in coordinates with ``origin`` at zero."""
+        o = np.asarray(origin, float)[:2]
+        points = self.points.copy()
+        points[:, :2] -= o
+        return StaticObstacles(points, tuple(p - o for p in self.polygons))
+
+    def within(self, center: np.ndarray, reach: float) -> StaticObstacles:
+        """Return the points within reach of center and the polygons with an edge within it."""
+        if not len(self):
+            return self
+        c = np.asarray(center, float)[:2]
+        keep = self.points[np.hypot(*(self.points[:, :2] - c).T) - self.points[:, 2] <= reach]
+        polygons = tuple(p for p in self.polygons
+                         if _nearest_on_segments(c[None], polygon_edges(p))[1].min() <= reach
+                         or inside_polygon(p, c[None])[0])
+        return StaticObstacles(keep, polygons)
+
+    def candidates(self, positions: np.ndarray) -> Candidates:
+        """Return the nearest surface points to each of positions (T, 2): points and edges."""
+        positions = np.asarray(positions, float).reshape(-1, 2)
+        parts = []
+        if self._tree is not None:
+            k = min(NEAREST_POINTS, len(self.points))
+            _, idx = self._tree.query(positions, k=k)
+            idx = np.asarray(idx).reshape(len(positions), k)
+            centre = self.points[idx, :2]
+            offset = positions[:, None] - centre
+            dist = np.sqrt(np.einsum('tck,tck->tc', offset, offset))
+            normal = _unit(offset, dist)
+            radius = self.points[idx, 2]
+            parts.append((centre + radius[..., None] * normal, normal, dist - radius))
+        if len(self.edges):
+            nearest, dist = _nearest_on_segments(positions, self.edges)
+            normal = _unit(positions[:, None] - nearest, dist)
+            inside = self._inside_by_edge(positions)
+            sign = np.where(inside, -1.0, 1.0)
+            parts.append((nearest, normal * sign[..., None], dist * sign))
+        if not parts:
+            empty = np.zeros((len(positions), 0))
+            return Candidates(np.zeros((len(positions), 0, 2)), np.zeros((len(positions), 0, 2)),
+                              empty)
+        return Candidates(*(np.concatenate(arrays, axis=1) for arrays in zip(*parts)))
+
+    def _inside_by_edge(self, positions: np.ndarray) -> np.ndarray:
+        """Return (T, S): whether each position is inside the polygon each edge belongs to."""
+        columns = [np.repeat(inside_polygon(p, positions)[:, None], len(polygon_edges(p)), 1)
+                   for p in self.polygons]
+        return np.concatenate(columns, axis=1)
+
+    def distance(self, positions: np.ndarray) -> np.ndarray:
+        """Return (T,) distances from positions (T, 2) to the nearest surface (< 0 inside)."""
+        positions = np.asarray(positions, float).reshape(-1, 2)
+        found = self.candidates(positions).distance
+        return found.min(axis=1) if found.shape[1] else np.full(len(positions), np.inf)
+
+    def crossed(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """Tell for each path segment start_t -> end_t (T, 2) whether it crosses an obstacle."""
+        start = np.asarray(start, float).reshape(-1, 2)
+        end = np.asarray(end, float).reshape(-1, 2)
+        hit = np.zeros(len(start), bool)
+        if self._tree is not None:
+            k = min(NEAREST_POINTS, len(self.points))
+            _, idx = self._tree.query(end, k=k)
+            idx = np.asarray(idx).reshape(len(end), k)
+            a, d = start[:, None], (end - start)[:, None]
+            centre = self.points[idx, :2]
+            length2 = np.maximum(np.einsum('tck,tck->tc', d, d), 1e-18)
+            along = np.clip(np.einsum('tck,tck->tc', centre - a, d) / length2, 0.0, 1.0)
+            gap = np.hypot(*np.moveaxis(a + along[..., None] * d - centre, -1, 0))
+            hit |= (gap < self.points[idx, 2] + CROSSING_GAP).any(axis=1)
+        if len(self.edges):
+            hit |= _segments_cross(start, end, self.edges)
+        return hit
+
+    def halfplanes(self, positions: np.ndarray, start: np.ndarray, clearance: float,
+                   n_rows: int, reach: float) -> np.ndarray:
+        """
+        Return (n_rows, T, 3) rows [nx, ny, b] meaning n . p_t >= b for the steps' positions.
+
+        positions (T, 2): the linearisation points of steps 1..T; start (2,): where the
+        agent is now (step 0). Rows keep ``clearance`` from the surfaces within ``reach``
+        of their linearisation point; unused rows are inactive (0 . p >= -inf).
+        """
+        positions = np.asarray(positions, float).reshape(-1, 2)
+        rows = np.zeros((n_rows, len(positions), 3))
+        rows[..., 2] = INACTIVE_BOUND
+        if not len(self) or n_rows == 0:
+            return rows
+        seeds = self._seeds(positions, np.asarray(start, float)[:2])
+        found = self.candidates(seeds)
+        offset = np.einsum('tck,tck->tc', found.normal, found.surface)
+        # the covering test is on each candidate's surface point (exact for points; for an
+        # edge, its nearest point, re-chosen at every SCP iteration)
+        open_ = found.distance <= reach
+        steps = np.arange(len(seeds))
+        for k in range(n_rows):
+            if not open_.any():
+                break
+            pick = np.argmin(np.where(open_, found.distance, np.inf), axis=1)
+            active = open_[steps, pick]
+            n = found.normal[steps, pick]
+            b = offset[steps, pick]
+            rows[k, active, :2] = n[active]
+            rows[k, active, 2] = b[active] + clearance
+            behind = np.einsum('tk,tck->tc', n, found.surface) <= b[:, None] + 1e-9
+            open_ &= ~(behind & active[:, None])
+        return rows
+
+    def _seeds(self, positions: np.ndarray, start: np.ndarray) -> np.ndarray:
+        """Return the points rows are taken at: positions, up to the first crossing step."""
+        before = np.vstack([start[None], positions[:-1]])
+        crossing = np.flatnonzero(self.crossed(before, positions))
+        if not len(crossing):
+            return positions
+        seeds = positions.copy()
+        first = int(crossing[0])
+        seeds[first:] = before[first]
+        return seeds
+
+    def ray_cast(self, origin: np.ndarray, angles: np.ndarray, max_range: float,
+                 discs: np.ndarray | None = None) -> np.ndarray:
+        """
+        Return the range (B,) along each of angles from origin to the first surface hit.
+
+        Points are discs of their radius (radius 0 points are not hit); discs (K, 3) adds
+        more [x, y, radius] (people). inf where nothing is within max_range.
+        """
+        o = np.asarray(origin, float)[:2]
+        u = np.column_stack([np.cos(angles), np.sin(angles)])          # (B, 2)
+        best = np.full(len(u), np.inf)
+        circles = self.points[self.points[:, 2] > 0]
+        if discs is not None and len(discs):
+            circles = np.vstack([circles, np.asarray(discs, float).reshape(-1, 3)])
+        if len(circles):
+            rel = circles[None, :, :2] - o                             # (1, K, 2)
+            along = np.einsum('bk,ock->bc', u, rel)                     # (B, K)
+            miss2 = np.einsum('ock,ock->oc', rel, rel) - along ** 2
+            r2 = circles[None, :, 2] ** 2
+            half = np.sqrt(np.maximum(r2 - miss2, 0.0))
+            t = np.where(along - half >= 0, along - half, along + half)
+            hit = (miss2 <= r2) & (t >= 0)
+            best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+        if len(self.edges):
+            a = self.edges[None, :, 0] - o                              # (1, S, 2)
+            e = self.edges[None, :, 1] - self.edges[None, :, 0]
+            denom = u[:, None, 0] * e[..., 1] - u[:, None, 1] * e[..., 0]   # (B, S)
+            safe = np.where(np.abs(denom) < 1e-12, 1.0, denom)
+            t = (a[..., 0] * e[..., 1] - a[..., 1] * e[..., 0]) / safe
+            s = (a[..., 0] * u[:, None, 1] - a[..., 1] * u[:, None, 0]) / safe
+            hit = (np.abs(denom) >= 1e-12) & (t >= 0) & (s >= 0) & (s <= 1)
+            best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+        return np.where(best <= max_range, best, np.inf)
+
+    def surface_samples(self, center: np.ndarray, reach: float, spacing: float
+                        ) -> np.ndarray:
+        """Return (Q, 3) [x, y, radius] near center: the points, and the edges sampled."""
+        near = self.within(center, reach)
+        out = [near.points]
+        c = np.asarray(center, float)[:2]
+        for a, b in near.edges:
+            count = max(2, int(np.ceil(np.hypot(*(b - a)) / spacing)) + 1)
+            samples = a + np.linspace(0.0, 1.0, count)[:, None] * (b - a)
+            samples = samples[np.hypot(*(samples - c).T) <= reach]
+            out.append(np.column_stack([samples, np.zeros(len(samples))]))
+        return np.concatenate(out)
+
+
+@dataclass(frozen=True, eq=False)
+class StaticRows:
+    """
+    One agent's wall and obstacle rows: the walls' constant rows, the obstacles' per step.
+
+    Stands where the SCP takes an agent's (W, 3) wall rows; ``len`` counts the rows per step
+    (the QP's shape), ``at`` gives them for a linearisation (``rows_at``).
+    """
+
+    walls: np.ndarray                 # (W, 3) [nx, ny, b]: n . p >= b at every step
+    obstacles: StaticObstacles
+    clearance: float                  # m kept from every surface
+    n_rows: int                       # obstacle rows per step
+    reach: float                      # m beyond the clearance that a surface makes a row
+
+    def __len__(self) -> int:
+        """Count the rows per step: walls, then obstacle rows."""
+        return len(self.walls) + self.n_rows
+
+    def at(self, lin_states: np.ndarray) -> np.ndarray:
+        """Return (W + n_rows, N, 3) rows for the linearisation lin_states (N+1, 4)."""
+        n_steps = len(lin_states) - 1
+        walls = np.broadcast_to(self.walls[:, None, :], (len(self.walls), n_steps, 3))
+        found = self.obstacles.halfplanes(lin_states[1:, :2], lin_states[0, :2],
+                                          self.clearance, self.n_rows,
+                                          self.reach + self.clearance)
+        return np.concatenate([walls, found])
+
+
+def rows_at(walls: np.ndarray | StaticRows, lin_states: np.ndarray) -> np.ndarray:
+    """Return an agent's rows for a linearisation: (W, 3) walls as they are, else per step."""
+    return walls.at(lin_states) if isinstance(walls, StaticRows) else walls
+
+
+def _unit(offset: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Return offset / length, with (1, 0) where the length is zero."""
+    safe = np.where(length > 1e-12, length, 1.0)
+    unit = offset / safe[..., None]
+    unit[length <= 1e-12] = (1.0, 0.0)
+    return unit
+
+
+NO_OBSTACLES = StaticObstacles()
+
+
+__all__ = ['Candidates', 'CROSSING_GAP', 'NO_OBSTACLES', 'StaticObstacles', 'StaticRows',
+           'inside_polygon', 'polygon_edges', 'rows_at']
