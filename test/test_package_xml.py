@@ -22,6 +22,7 @@ IMPORT_KEYS = {
     'geometry_msgs': 'geometry_msgs',
     'nav_msgs': 'nav_msgs',
     'rcl_interfaces': 'rcl_interfaces',
+    'sensor_msgs': 'sensor_msgs',
     'rosgraph_msgs': 'rosgraph_msgs',
     'std_msgs': 'std_msgs',
     'visualization_msgs': 'visualization_msgs',
@@ -51,7 +52,8 @@ ROSDISTRO_KEYS = {
     'python3-pytest', 'python3-pytest-timeout', 'python3-hypothesis', 'python3-cvxpy-pip',
     'python3-rosbags-pip', 'mcap-ros2-support',
     'rclpy', 'ament_index_python', 'builtin_interfaces', 'diagnostic_msgs', 'geometry_msgs',
-    'nav_msgs', 'rcl_interfaces', 'rosgraph_msgs', 'std_msgs', 'visualization_msgs',
+    'nav_msgs', 'rcl_interfaces', 'rosgraph_msgs', 'sensor_msgs', 'std_msgs',
+    'visualization_msgs',
     'lifecycle_msgs', 'ament_flake8', 'ament_pep257',
 }
 #: Declared keys no import names, and why they are needed.
