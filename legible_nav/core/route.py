@@ -13,6 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 
+# m ahead of the robot's projection on the route that its goal is set (the node's
+# route_lookahead and the in-process episode's default): about the distance the horizon
+# covers at a walking pace, so the plan neither slows for a goal just ahead nor cuts corners
+ROUTE_LOOKAHEAD = 3.0
+
+
 class RouteFollower:
     """Progress along one route, and the goal ahead of the robot on it."""
 
@@ -81,4 +87,4 @@ class RouteFollower:
         return self.point_at(s + lookahead)
 
 
-__all__ = ['RouteFollower']
+__all__ = ['ROUTE_LOOKAHEAD', 'RouteFollower']
