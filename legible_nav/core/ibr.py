@@ -20,7 +20,7 @@ from legible_nav.core.deadline import Deadline
 from legible_nav.core.inconvenience import inconvenience_budget, relative_inconvenience
 from legible_nav.core.obstacles import NO_OBSTACLES, StaticObstacles, StaticRows
 from legible_nav.core.params import PlannerParams
-from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, SolveLog,
+from legible_nav.core.scp import (AgentOptimizer, shifted_guess, SideBySideIdeals, SolveLog,
                                   straight_line_guess, Trajectory)
 import numpy as np
 
@@ -96,6 +96,7 @@ class IBRSolver:
         self.ego_opt = self._optimizer(name, params.ego)
         self.other_opts: list[AgentOptimizer] = []
         self.ideals = self._side_by_side_ideals()
+        self._previous_ego: Trajectory | None = None
 
     def _optimizer(self, name: str, cost) -> AgentOptimizer:
         p = self.params
@@ -118,6 +119,7 @@ class IBRSolver:
         """Forget warm starts."""
         self.ego_opt.reset()
         self.other_opts = []
+        self._previous_ego = None
         if self.ideals is not None:
             self.ideals.reset()
 
@@ -169,6 +171,7 @@ class IBRSolver:
                 if moved < p.ibr_tolerance:
                     break
 
+        self._previous_ego = ego if ego.ok else None
         return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
                          budgets=budgets,
                          inconvenience=self._inconvenience(problem, ego, others, ego_ideal,
@@ -191,6 +194,11 @@ class IBRSolver:
         n_steps, dt = p.horizon, p.dt
         omega_max = p.limits.omega_max
         ego_guess = straight_line_guess(problem.x0, problem.goal, n_steps, dt, omega_max)
+        if len(problem.static) and self._previous_ego is not None:
+            # Among static obstacles the straight line often runs through one (a wall
+            # between the robot and a goal round a corner): the last plan, one step on,
+            # is a guess on the right side of it (docs/deviations.md).
+            ego_guess = shifted_guess(self._previous_ego, problem.x0, dt)
         guesses = [straight_line_guess(problem.other_states[i], problem.other_goals[i],
                                        n_steps, dt, omega_max) for i in range(n_h)]
         if n_h and self.ideals is not None and \

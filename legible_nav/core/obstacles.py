@@ -31,6 +31,8 @@ CROSSING_GAP = 0.1
 NEAREST_POINTS = 8
 # An unused row: 0 . p >= -OSQP's infinity.
 INACTIVE_BOUND = -1e30
+# m: a linearisation that moved less than this (every step, each coordinate) keeps its rows
+REUSE_ROWS = 0.01
 
 
 def _as_points(points: np.ndarray | Sequence | None) -> np.ndarray:
@@ -152,14 +154,23 @@ class StaticObstacles:
                          or inside_polygon(p, c[None])[0])
         return StaticObstacles(keep, polygons)
 
-    def candidates(self, positions: np.ndarray) -> Candidates:
-        """Return the nearest surface points to each of positions (T, 2): points and edges."""
+    def _nearest_points(self, positions: np.ndarray) -> np.ndarray:
+        """Return the indices (T, k) of the points nearest each of positions (by centre)."""
+        k = min(NEAREST_POINTS, len(self.points))
+        _, idx = self._tree.query(positions, k=k)
+        return np.asarray(idx).reshape(len(positions), k)
+
+    def candidates(self, positions: np.ndarray, nearest: np.ndarray | None = None
+                   ) -> Candidates:
+        """
+        Return the nearest surface points to each of positions (T, 2): points and edges.
+
+        nearest: the indices ``_nearest_points(positions)`` when already known.
+        """
         positions = np.asarray(positions, float).reshape(-1, 2)
         parts = []
         if self._tree is not None:
-            k = min(NEAREST_POINTS, len(self.points))
-            _, idx = self._tree.query(positions, k=k)
-            idx = np.asarray(idx).reshape(len(positions), k)
+            idx = self._nearest_points(positions) if nearest is None else nearest
             centre = self.points[idx, :2]
             offset = positions[:, None] - centre
             dist = np.sqrt(np.einsum('tck,tck->tc', offset, offset))
@@ -167,15 +178,17 @@ class StaticObstacles:
             radius = self.points[idx, 2]
             parts.append((centre + radius[..., None] * normal, normal, dist - radius))
         if len(self.edges):
-            nearest, dist = _nearest_on_segments(positions, self.edges)
-            normal = _unit(positions[:, None] - nearest, dist)
+            nearest_xy, dist = _nearest_on_segments(positions, self.edges)
+            normal = _unit(positions[:, None] - nearest_xy, dist)
             inside = self._inside_by_edge(positions)
             sign = np.where(inside, -1.0, 1.0)
-            parts.append((nearest, normal * sign[..., None], dist * sign))
+            parts.append((nearest_xy, normal * sign[..., None], dist * sign))
         if not parts:
             empty = np.zeros((len(positions), 0))
             return Candidates(np.zeros((len(positions), 0, 2)), np.zeros((len(positions), 0, 2)),
                               empty)
+        if len(parts) == 1:
+            return Candidates(*parts[0])
         return Candidates(*(np.concatenate(arrays, axis=1) for arrays in zip(*parts)))
 
     def _inside_by_edge(self, positions: np.ndarray) -> np.ndarray:
@@ -190,21 +203,26 @@ class StaticObstacles:
         found = self.candidates(positions).distance
         return found.min(axis=1) if found.shape[1] else np.full(len(positions), np.inf)
 
-    def crossed(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-        """Tell for each path segment start_t -> end_t (T, 2) whether it crosses an obstacle."""
+    def crossed(self, start: np.ndarray, end: np.ndarray, nearest: np.ndarray | None = None
+                ) -> np.ndarray:
+        """
+        Tell for each path segment start_t -> end_t (T, 2) whether it crosses an obstacle.
+
+        nearest: the indices ``_nearest_points(end)`` when already known.
+        """
         start = np.asarray(start, float).reshape(-1, 2)
         end = np.asarray(end, float).reshape(-1, 2)
         hit = np.zeros(len(start), bool)
         if self._tree is not None:
-            k = min(NEAREST_POINTS, len(self.points))
-            _, idx = self._tree.query(end, k=k)
-            idx = np.asarray(idx).reshape(len(end), k)
+            idx = self._nearest_points(end) if nearest is None else nearest
             a, d = start[:, None], (end - start)[:, None]
             centre = self.points[idx, :2]
             length2 = np.maximum(np.einsum('tck,tck->tc', d, d), 1e-18)
             along = np.clip(np.einsum('tck,tck->tc', centre - a, d) / length2, 0.0, 1.0)
-            gap = np.hypot(*np.moveaxis(a + along[..., None] * d - centre, -1, 0))
-            hit |= (gap < self.points[idx, 2] + CROSSING_GAP).any(axis=1)
+            gap = a + along[..., None] * d - centre
+            gap2 = np.einsum('tck,tck->tc', gap, gap)
+            reach = self.points[idx, 2] + CROSSING_GAP
+            hit |= (gap2 < reach * reach).any(axis=1)
         if len(self.edges):
             hit |= _segments_cross(start, end, self.edges)
         return hit
@@ -219,40 +237,40 @@ class StaticObstacles:
         of their linearisation point; unused rows are inactive (0 . p >= -inf).
         """
         positions = np.asarray(positions, float).reshape(-1, 2)
-        rows = np.zeros((n_rows, len(positions), 3))
+        n_steps = len(positions)
+        rows = np.zeros((n_rows, n_steps, 3))
         rows[..., 2] = INACTIVE_BOUND
         if not len(self) or n_rows == 0:
             return rows
-        seeds = self._seeds(positions, np.asarray(start, float)[:2])
-        found = self.candidates(seeds)
-        offset = np.einsum('tck,tck->tc', found.normal, found.surface)
-        # the covering test is on each candidate's surface point (exact for points; for an
-        # edge, its nearest point, re-chosen at every SCP iteration)
-        open_ = found.distance <= reach
-        steps = np.arange(len(seeds))
+        nearest = self._nearest_points(positions) if self._tree is not None else None
+        before = np.vstack([np.asarray(start, float)[None, :2], positions[:-1]])
+        crossing = np.flatnonzero(self.crossed(before, positions, nearest))
+        if len(crossing):
+            # from the first step whose path crosses an obstacle on, the rows are those of
+            # the last step before it: on the side the agent is on
+            first = int(crossing[0])
+            positions = positions.copy()
+            positions[first:] = before[first]
+            nearest = None
+        found = self.candidates(positions, nearest)
+        normal, surface = found.normal, found.surface
+        bound = np.einsum('tck,tck->tc', normal, surface)
+        # covers[t, i, j]: candidate j lies behind candidate i's plane, so i's row keeps the
+        # clearance from j too (exact for points; for an edge, its nearest point, re-chosen
+        # at every SCP iteration)
+        covers = np.einsum('tik,tjk->tij', normal, surface) <= bound[:, :, None] + 1e-9
+        dist = np.where(found.distance <= reach, found.distance, np.inf)
+        steps = np.arange(n_steps)
         for k in range(n_rows):
-            if not open_.any():
+            pick = np.argmin(dist, axis=1)
+            active = np.isfinite(dist[steps, pick])
+            if not active.any():
                 break
-            pick = np.argmin(np.where(open_, found.distance, np.inf), axis=1)
-            active = open_[steps, pick]
-            n = found.normal[steps, pick]
-            b = offset[steps, pick]
-            rows[k, active, :2] = n[active]
-            rows[k, active, 2] = b[active] + clearance
-            behind = np.einsum('tk,tck->tc', n, found.surface) <= b[:, None] + 1e-9
-            open_ &= ~(behind & active[:, None])
+            on = steps[active]
+            rows[k, on, :2] = normal[on, pick[active]]
+            rows[k, on, 2] = bound[on, pick[active]] + clearance
+            dist[covers[steps, pick] & active[:, None]] = np.inf
         return rows
-
-    def _seeds(self, positions: np.ndarray, start: np.ndarray) -> np.ndarray:
-        """Return the points rows are taken at: positions, up to the first crossing step."""
-        before = np.vstack([start[None], positions[:-1]])
-        crossing = np.flatnonzero(self.crossed(before, positions))
-        if not len(crossing):
-            return positions
-        seeds = positions.copy()
-        first = int(crossing[0])
-        seeds[first:] = before[first]
-        return seeds
 
     def ray_cast(self, origin: np.ndarray, angles: np.ndarray, max_range: float,
                  discs: np.ndarray | None = None) -> np.ndarray:
@@ -316,6 +334,9 @@ class StaticRows:
     clearance: float                  # m kept from every surface
     n_rows: int                       # obstacle rows per step
     reach: float                      # m beyond the clearance that a surface makes a row
+    # the last linearisation and its rows: an SCP or IBR iterate that moved less than
+    # REUSE_ROWS from it keeps them (its rows would differ by about as little)
+    _last: list = field(default_factory=list, repr=False)
 
     def __len__(self) -> int:
         """Count the rows per step: walls, then obstacle rows."""
@@ -323,12 +344,17 @@ class StaticRows:
 
     def at(self, lin_states: np.ndarray) -> np.ndarray:
         """Return (W + n_rows, N, 3) rows for the linearisation lin_states (N+1, 4)."""
+        positions = lin_states[:, :2]
+        if self._last and self._last[0].shape == positions.shape and \
+                float(np.abs(self._last[0] - positions).max()) < REUSE_ROWS:
+            return self._last[1]
         n_steps = len(lin_states) - 1
         walls = np.broadcast_to(self.walls[:, None, :], (len(self.walls), n_steps, 3))
-        found = self.obstacles.halfplanes(lin_states[1:, :2], lin_states[0, :2],
-                                          self.clearance, self.n_rows,
-                                          self.reach + self.clearance)
-        return np.concatenate([walls, found])
+        found = self.obstacles.halfplanes(positions[1:], positions[0], self.clearance,
+                                          self.n_rows, self.reach + self.clearance)
+        rows = np.concatenate([walls, found])
+        self._last[:] = [positions.copy(), rows]
+        return rows
 
 
 def rows_at(walls: np.ndarray | StaticRows, lin_states: np.ndarray) -> np.ndarray:

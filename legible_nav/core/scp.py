@@ -96,6 +96,17 @@ def goal_heading_near(goal: np.ndarray, x0: np.ndarray) -> np.ndarray:
     return np.array([goal[0], goal[1], heading])
 
 
+def shifted_guess(previous: Trajectory, x0: np.ndarray, dt: float) -> Trajectory:
+    """
+    Return the previous step's plan one step on.
+
+    Its controls from the second, then zero, rolled out exactly from the measured state x0
+    (controls need no change of frame).
+    """
+    controls = np.vstack([previous.controls[1:], np.zeros((1, 2))])
+    return Trajectory(dynamics.rollout(x0, controls, dt), controls)
+
+
 def straight_line_guess(x0: np.ndarray, goal: np.ndarray, horizon: int, dt: float,
                         omega_max: float = Limits.omega_max) -> Trajectory:
     """
