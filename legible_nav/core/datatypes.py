@@ -109,6 +109,7 @@ class PlanDiagnostics:
     safety: str = ''         # safety layer (safety.py): '' off | clear | replanned | brake | kept
     guard: str = ''          # command guard (safety.py): '' off | clear | brake | stopped
     left_out: list[str] = field(default_factory=list)   # agents too far to interact
+    goal_blocked: str = ''   # why the robot cannot reach its goal ('' when it can)
     message: str = ''
 
     @property

@@ -27,8 +27,9 @@ from scipy.spatial import cKDTree
 # returns of one wall are at most 0.17 m apart (360 beams at 10 m), so a path between two
 # of them passes within 0.09 m of one.
 CROSSING_GAP = 0.1
-# The nearest points looked at per step (then screened to the rows).
+# The nearest points looked at per step (then screened to the rows), per radius group.
 NEAREST_POINTS = 8
+MAX_RADIUS_GROUPS = 8
 # An unused row: 0 . p >= -OSQP's infinity.
 INACTIVE_BOUND = -1e30
 # m: a linearisation that moved less than this (every step, each coordinate) keeps its rows
@@ -129,8 +130,8 @@ class StaticObstacles:
         edges = [polygon_edges(p) for p in self.polygons]
         object.__setattr__(self, 'edges', np.concatenate(edges) if edges
                            else np.zeros((0, 2, 2)))
-        object.__setattr__(self, '_tree',
-                           cKDTree(self.points[:, :2]) if len(self.points) else None)
+        object.__setattr__(self, '_edge_slices', _slices([len(e) for e in edges]))
+        object.__setattr__(self, '_groups', _radius_groups(self.points))
 
     def __len__(self) -> int:
         """Count the points and polygons."""
@@ -155,10 +156,19 @@ class StaticObstacles:
         return StaticObstacles(keep, polygons)
 
     def _nearest_points(self, positions: np.ndarray) -> np.ndarray:
-        """Return the indices (T, k) of the points nearest each of positions (by centre)."""
-        k = min(NEAREST_POINTS, len(self.points))
-        _, idx = self._tree.query(positions, k=k)
-        return np.asarray(idx).reshape(len(positions), k)
+        """
+        Return the indices (T, k) of the points whose surfaces are nearest to positions.
+
+        Per group of one radius, its NEAREST_POINTS nearest centres: within a group the
+        nearest centres have the nearest surfaces, so a big pillar among laser returns is
+        never missed.
+        """
+        found = []
+        for members, tree in self._groups:
+            k = min(NEAREST_POINTS, len(members))
+            _, idx = tree.query(positions, k=k)
+            found.append(members[np.asarray(idx).reshape(len(positions), k)])
+        return found[0] if len(found) == 1 else np.concatenate(found, axis=1)
 
     def candidates(self, positions: np.ndarray, nearest: np.ndarray | None = None
                    ) -> Candidates:
@@ -169,7 +179,7 @@ class StaticObstacles:
         """
         positions = np.asarray(positions, float).reshape(-1, 2)
         parts = []
-        if self._tree is not None:
+        if self._groups:
             idx = self._nearest_points(positions) if nearest is None else nearest
             centre = self.points[idx, :2]
             offset = positions[:, None] - centre
@@ -180,9 +190,18 @@ class StaticObstacles:
         if len(self.edges):
             nearest_xy, dist = _nearest_on_segments(positions, self.edges)
             normal = _unit(positions[:, None] - nearest_xy, dist)
-            inside = self._inside_by_edge(positions)
-            sign = np.where(inside, -1.0, 1.0)
-            parts.append((nearest_xy, normal * sign[..., None], dist * sign))
+            sign = np.ones_like(dist)
+            signed = dist.copy()
+            for polygon, cut in zip(self.polygons, self._edge_slices):
+                inside = inside_polygon(polygon, positions)
+                if inside.any():
+                    # inside, the way out is through the nearest edge, outward; the
+                    # polygon's other edges are no nearer surface
+                    own = dist[inside, cut]
+                    nearest_edge = own == own.min(axis=1, keepdims=True)
+                    signed[inside, cut] = np.where(nearest_edge, -own, np.inf)
+                    sign[inside, cut] = -1.0
+            parts.append((nearest_xy, normal * sign[..., None], signed))
         if not parts:
             empty = np.zeros((len(positions), 0))
             return Candidates(np.zeros((len(positions), 0, 2)), np.zeros((len(positions), 0, 2)),
@@ -190,12 +209,6 @@ class StaticObstacles:
         if len(parts) == 1:
             return Candidates(*parts[0])
         return Candidates(*(np.concatenate(arrays, axis=1) for arrays in zip(*parts)))
-
-    def _inside_by_edge(self, positions: np.ndarray) -> np.ndarray:
-        """Return (T, S): whether each position is inside the polygon each edge belongs to."""
-        columns = [np.repeat(inside_polygon(p, positions)[:, None], len(polygon_edges(p)), 1)
-                   for p in self.polygons]
-        return np.concatenate(columns, axis=1)
 
     def distance(self, positions: np.ndarray) -> np.ndarray:
         """Return (T,) distances from positions (T, 2) to the nearest surface (< 0 inside)."""
@@ -213,7 +226,7 @@ class StaticObstacles:
         start = np.asarray(start, float).reshape(-1, 2)
         end = np.asarray(end, float).reshape(-1, 2)
         hit = np.zeros(len(start), bool)
-        if self._tree is not None:
+        if self._groups:
             idx = self._nearest_points(end) if nearest is None else nearest
             a, d = start[:, None], (end - start)[:, None]
             centre = self.points[idx, :2]
@@ -242,7 +255,7 @@ class StaticObstacles:
         rows[..., 2] = INACTIVE_BOUND
         if not len(self) or n_rows == 0:
             return rows
-        nearest = self._nearest_points(positions) if self._tree is not None else None
+        nearest = self._nearest_points(positions) if self._groups else None
         before = np.vstack([np.asarray(start, float)[None, :2], positions[:-1]])
         crossing = np.flatnonzero(self.crossed(before, positions, nearest))
         if len(crossing):
@@ -360,6 +373,30 @@ class StaticRows:
 def rows_at(walls: np.ndarray | StaticRows, lin_states: np.ndarray) -> np.ndarray:
     """Return an agent's rows for a linearisation: (W, 3) walls as they are, else per step."""
     return walls.at(lin_states) if isinstance(walls, StaticRows) else walls
+
+
+def _slices(counts: Sequence[int]) -> list[slice]:
+    """Return consecutive slices of the given lengths."""
+    ends = np.cumsum(counts, dtype=int)
+    return [slice(int(end - n), int(end)) for n, end in zip(counts, ends)]
+
+
+def _radius_groups(points: np.ndarray) -> list[tuple[np.ndarray, cKDTree]]:
+    """
+    Return (indices, KD-tree) per radius of points (to the millimetre), largest group first.
+
+    Beyond MAX_RADIUS_GROUPS radii, the rest share one group (its nearest centres may then
+    miss a bigger surface a little farther off; scenario circles are few).
+    """
+    if not len(points):
+        return []
+    radii, which = np.unique(np.round(points[:, 2], 3), return_inverse=True)
+    members = sorted((np.flatnonzero(which == k) for k in range(len(radii))), key=len,
+                     reverse=True)
+    if len(members) > MAX_RADIUS_GROUPS:
+        members = members[:MAX_RADIUS_GROUPS - 1] + \
+            [np.sort(np.concatenate(members[MAX_RADIUS_GROUPS - 1:]))]
+    return [(m, cKDTree(points[m, :2])) for m in members]
 
 
 def _unit(offset: np.ndarray, length: np.ndarray) -> np.ndarray:

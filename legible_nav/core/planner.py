@@ -41,6 +41,18 @@ SPEED_TOLERANCE = 1e-3
 GUARD_SPACING = 0.02
 
 
+def goal_blocked(static: StaticObstacles, goal: np.ndarray, clearance: float) -> str:
+    """Say why the goal cannot be reached among static obstacles ('' when it can be)."""
+    if not len(static):
+        return ''
+    gap = float(static.distance(goal[None, :2])[0])
+    if gap >= clearance:
+        return ''
+    where = 'inside an obstacle' if gap < 0 else \
+        f'{gap:.2f} m from an obstacle surface, within the robot clearance {clearance:g} m'
+    return f'goal blocked: the goal is {where}; the robot stops as close as it can'
+
+
 def interaction_reach(params: PlannerParams) -> tuple[float, float, float]:
     """
     Return (reach, horizon_s, least_speed) for ``leave_out_far_agents``.
@@ -101,6 +113,9 @@ class Planner:
         static = StaticObstacles(local.obstacle_points, local.obstacle_polygons)
         problem = self._problem(local, static)
         notes = []
+        blocked = goal_blocked(static, problem.goal, p.ego.collision_radius / 2)
+        if blocked:
+            notes.append(blocked)
         speed = float(problem.x0[3])
         if not p.limits.v_min - SPEED_TOLERANCE <= speed <= p.limits.v_max + SPEED_TOLERANCE:
             # The QP's speed bounds follow such a speed back within the limits at the
@@ -113,6 +128,7 @@ class Planner:
         ibr_done = time.perf_counter()
         diag = self._diagnostics(result)
         diag.left_out = far.left_out
+        diag.goal_blocked = blocked
         ego = result.ego
         human_plans = [o.states for o in result.others]
         if self.safety is not None and ego.ok:

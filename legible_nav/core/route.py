@@ -37,6 +37,7 @@ class RouteFollower:
         self.arc = np.concatenate([[0.0], np.cumsum(steps)])    # (R,) length to each point
         self.final_heading = final_heading
         self.progress = 0.0
+        self._projected = False
 
     @property
     def length(self) -> float:
@@ -51,26 +52,35 @@ class RouteFollower:
             return end.copy()
         return np.array([end[0], end[1], self.final_heading])
 
-    def project(self, position: np.ndarray, backtrack: float = 1.0) -> float:
+    def project(self, position: np.ndarray, backtrack: float = 1.0, ahead: float = 5.0
+                ) -> float:
         """
         Return (and keep) the arc length of the nearest route point to position.
 
-        Only the route from ``backtrack`` metres behind the progress so far is searched, so
-        that a route passing near itself is not cut short.
+        After the first projection only the part of the route from ``backtrack`` metres
+        behind the progress so far to ``ahead`` metres beyond it is searched: a robot
+        pushed back stays on its segment, and a route passing near itself later is not cut
+        short (a robot moves far less than ``ahead`` between two planning steps).
         """
         if len(self.points) == 1:
             return 0.0
+        p = np.asarray(position, float)[:2]
         a, b = self.points[:-1], self.points[1:]
         d = b - a
-        length2 = np.einsum('sk,sk->s', d, d)
-        along = np.clip(np.einsum('sk,sk->s', np.asarray(position, float)[:2] - a, d)
-                        / length2, 0.0, 1.0)
-        nearest = a + along[:, None] * d
-        gap = np.hypot(*(nearest - np.asarray(position, float)[:2]).T)
-        arc = self.arc[:-1] + along * np.sqrt(length2)
-        gap[arc < self.progress - backtrack] = np.inf
+        length = np.sqrt(np.einsum('sk,sk->s', d, d))
+        start, end = self.arc[:-1], self.arc[1:]
+        lo, hi = start, end
+        if self._projected:
+            lo = np.maximum(start, self.progress - backtrack)
+            hi = np.minimum(end, self.progress + ahead)
+        usable = lo <= hi
+        along = np.clip((np.einsum('sk,sk->s', p - a, d) / length + start), lo, hi)
+        nearest = a + ((along - start) / length)[:, None] * d
+        gap = np.where(usable, np.hypot(*(nearest - p).T), np.inf)
         best = int(np.argmin(gap))
-        self.progress = max(self.progress, float(arc[best]))
+        self.progress = max(self.progress, float(along[best])) if self._projected \
+            else float(along[best])
+        self._projected = True
         return self.progress
 
     def point_at(self, arc_length: float) -> np.ndarray:
