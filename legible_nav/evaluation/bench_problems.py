@@ -81,7 +81,10 @@ def problem_set(quick: bool, seed: int) -> list[tuple[Scenario, str, int, int | 
     # (docs/performance.md): left out of the quick set
     files = [] if quick else sorted(config_path('scenarios').glob('*.yaml'))
     for k, path in enumerate(files):
-        cases.append((load_scenario_file(path), 'ibr', seed + 1000 + k, None))
+        scenario = load_scenario_file(path)
+        if scenario.polygons or scenario.circles:
+            continue     # the reference takes straight walls only: timed in obstacle cases
+        cases.append((scenario, 'ibr', seed + 1000 + k, None))
     return cases
 
 

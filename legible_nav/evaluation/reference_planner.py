@@ -246,6 +246,13 @@ class _ReferenceProblem:
         return status, out, np.array(self.U.value), slack, solve_ms, iters
 
 
+def _straight_walls_only(walls: np.ndarray) -> None:
+    """Refuse rows per step: the reference reproduces the paper's straight walls only."""
+    if walls.ndim != 2:
+        raise ValueError("the reference planner reproduces the paper's problems: straight "
+                         'walls only, no static obstacle points or polygons')
+
+
 class ReferenceAgentOptimizer(SCPAgent):
     """Drop-in for ``scp.AgentOptimizer``: the same problems, in CVXPY, solved by ECOS."""
 
@@ -280,6 +287,7 @@ class ReferenceAgentOptimizer(SCPAgent):
 
     def _ideal_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                          lin: Trajectory, log: SolveLog | None) -> Trajectory | None:
+        _straight_walls_only(walls)
         prob = self.problem('ideal', 0, len(walls), False)
         status, states, controls, _, ms, its = prob.solve(
             self.solver, x0, goal, lin, np.zeros((0, self.horizon + 1, 2)), walls, None)
@@ -290,6 +298,7 @@ class ReferenceAgentOptimizer(SCPAgent):
                             others: np.ndarray, lin: Trajectory, budget: float | None,
                             log: SolveLog | None, radii: np.ndarray) -> Trajectory | None:
         """Paper Problem 2 (the budget exact) against the others' fixed plans."""
+        _straight_walls_only(walls)
         prob = self.problem('follower', len(others), len(walls), budget is not None)
         status, states, controls, slack, ms, its = prob.solve(
             self.solver, x0, goal, lin, others, walls, budget, radii)
