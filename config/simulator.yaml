@@ -33,3 +33,16 @@
     metrics_file: ''            # write the episode's metrics JSON here ('' = no)
     method: ''                  # label for the metrics; '' = the planner's (/diagnostics)
     diagnostics_timeout: 2.0    # s to wait at the end for the planner's /diagnostics
+    # The scenario's static obstacles and route. scan: sensor_msgs/LaserScan from the robot
+    # (frame robot_frame, sensor-data QoS), obstacles and people (discs of body_radius) seen,
+    # cast from each state as it is published, at most one per state, published before it.
+    publish_scan: true
+    scan_rate: 10.0             # Hz of simulated time; >= 1 / dt: every state has its scan
+    scan_beams: 360             # a full turn from -pi
+    scan_range: 10.0            # m; +inf for no return
+    body_radius: 0.5            # m: a person's disc in the scan (collision_radius / 2)
+    # costmap: nav_msgs/OccupancyGrid (latched, frame_id) of the obstacles, 100 / 0 per cell
+    publish_costmap: true
+    costmap_resolution: 0.05    # m per cell
+    costmap_margin: 1.0         # m of free cells around the obstacles
+    publish_plan: true          # plan: the scenario's route as nav_msgs/Path (latched)

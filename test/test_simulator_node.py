@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+from pathlib import Path
 import threading
 import time
 
@@ -10,6 +11,8 @@ import pytest
 
 
 pytestmark = pytest.mark.ros
+
+ROOM = Path(__file__).parent / 'data' / 'obstacle_room.yaml'
 
 
 class Recorder:
@@ -144,6 +147,85 @@ def test_lockstep_steps_once_per_matching_stamped_command(start_node, ros_node, 
     assert metrics['fallback_steps'] is None        # no planner diagnostics to say
     ros_node.wait_for(lambda: published, 5, 'metrics on episode/metrics')
     assert json.loads(published[-1]) == metrics
+
+
+def test_lockstep_publishes_the_scan_of_each_state_and_latches_the_costmap_and_route(
+        start_node, ros_node):
+    from legible_nav.core.obstacles import StaticObstacles
+    from legible_nav.nodes import conversions as conv
+    from legible_nav.nodes import obstacle_messages as obstacle_msgs
+    from legible_nav.sim.scenarios import parse_scenario
+    from nav_msgs.msg import OccupancyGrid
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                           ReliabilityPolicy)
+    from sensor_msgs.msg import LaserScan
+    from geometry_msgs.msg import TwistStamped
+
+    sim = start_node('simulator', '-p', f'scenario:={ROOM}', '-p', 'mode:=lockstep',
+                     '-p', 'human_mode:=constant_velocity', '-p', 'duration:=0.5',
+                     '-p', 'human_starts:=[6.0, 0.3, 3.14159, 1.0]',
+                     '-p', 'lockstep_timeout:=0.5', '-p', 'start_delay:=0.2',
+                     '-p', 'exit_when_done:=true', '-p', 'diagnostics_timeout:=0.0')
+    node = ros_node.node
+    rec = Recorder(ros_node, ['odom', 'human/odom'])
+    scans: dict[int, LaserScan] = {}
+    node.create_subscription(LaserScan, 'scan',
+                             lambda m: scans.setdefault(conv.stamp_to_ns(m.header.stamp), m),
+                             qos_profile_sensor_data)
+    cmd_pub = node.create_publisher(TwistStamped, 'cmd_vel', 10)
+    ros_node.wait_for(lambda: rec.get('odom'), 30, f'the first state:\n{sim.output()}')
+    # Subscribed after the simulator published them: latched.
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    costmaps, plans = [], []
+    node.create_subscription(OccupancyGrid, 'costmap', costmaps.append, latched)
+    node.create_subscription(PathMsg, 'plan', plans.append, latched)
+    # Answer each state as a lockstep planner using the scan would: once its scan is there.
+    served: set[int] = set()
+    while sim.running:
+        for stamp, _, _ in rec.get('odom'):
+            if stamp not in served and stamp in scans:
+                served.add(stamp)
+                cmd_pub.publish(conv.command_message(0.5, 0.3, True, conv.ns_to_stamp(stamp)))
+        time.sleep(0.01)
+    assert sim.wait(15) == 0, sim.output()
+    ros_node.wait_for(lambda: costmaps and plans, 10, 'the latched costmap and plan')
+
+    stamps = [k * 100_000_000 for k in range(6)]
+    assert sorted({s for s, _, _ in rec.get('odom')}) == stamps == sorted(scans)
+    room = parse_scenario(str(ROOM))
+    obstacles = StaticObstacles(room.obstacle_points(), room.obstacle_polygons())
+    robot = {stamp: state for stamp, state, _ in rec.get('odom')}
+    human = {stamp: state for stamp, state, _ in rec.get('human/odom')}
+    for stamp in stamps:
+        msg = scans[stamp]
+        assert msg.header.frame_id == 'base_link' and len(msg.ranges) == 360
+        assert msg.angle_min == pytest.approx(-np.pi) and msg.range_max == 10.0
+        # Each return, placed with the state of its stamp, is on an obstacle or the person.
+        x, y, yaw, _ = robot[stamp]
+        local = obstacle_msgs.scan_points(msg)
+        c, s = np.cos(yaw), np.sin(yaw)
+        points = local @ np.array([[c, s], [-s, c]]) + [x, y]
+        # (unsigned: a return just inside a polygon is on its surface too)
+        on_obstacle = np.abs(obstacles.candidates(points).distance).min(axis=1) < 1e-4
+        on_person = np.abs(np.hypot(*(points - human[stamp][:2]).T) - 0.5) < 1e-4
+        assert np.all(on_obstacle | on_person), (stamp, points[~(on_obstacle | on_person)])
+        assert np.count_nonzero(on_person) >= 5 and np.count_nonzero(on_obstacle) >= 30
+    # The person walks at 1 m/s and the robot turns: the state of another step would miss.
+    assert not np.allclose(human[stamps[0]][:2], human[stamps[-1]][:2])
+
+    grid = obstacle_msgs.occupancy_grid_to_map(costmaps[0])
+    assert costmaps[0].header.frame_id == 'odom' and grid.resolution == pytest.approx(0.05)
+    assert grid.origin == pytest.approx((-2.0, -4.0))     # the obstacles and 1 m around
+    centres = grid.cell_centers()
+    for (px, py), value in (((4.0, 1.5), 100), ((4.0, -1.5), 100), ((4.0, -3.0), 100),
+                            ((0.0, 0.0), 0), ((4.0, 0.0), 0)):
+        row, col = int((py - grid.origin[1]) / 0.05), int((px - grid.origin[0]) / 0.05)
+        assert grid.cells[row, col] == value, (px, py, centres[row, col])
+    assert plans[0].header.frame_id == 'odom'
+    route = conv.path_to_xy_yaw(plans[0])[:, :2]
+    assert np.array_equal(route, np.array(room.route))
 
 
 def test_realtime_publish_clock_runs_a_planner_on_simulated_time(start_node, ros_node):

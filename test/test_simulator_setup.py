@@ -1,12 +1,18 @@
 """The simulator node's settings and their checks (nodes/simulator_setup.py), without ROS."""
 
+from pathlib import Path
+
+from legible_nav.core.obstacles import StaticObstacles
 from legible_nav.nodes.simulator_setup import (episode_scenario, human_models, human_topic_ids,
-                                               overridden_agents)
+                                               laser_ranges, overridden_agents, scan_angles,
+                                               scan_due, SensorSettings)
 from legible_nav.sim.scenarios import AgentSpec, parse_scenario
+import numpy as np
 import pytest
 
 
 HEAD_ON = parse_scenario('head-on:0')
+ROOM = Path(__file__).parent / 'data' / 'obstacle_room.yaml'
 
 
 def test_without_overrides_the_agents_are_the_scenarios():
@@ -85,3 +91,40 @@ def test_human_topic_ids_default_to_human_for_one_and_numbered_for_more():
     with pytest.raises(ValueError, match=r'^parameter humans lists 2 ids for the 1 humans of '
                                          r'the scenario$'):
         human_topic_ids(['alice', 'bob'], 1)
+
+
+def test_a_robot_goal_off_the_routes_end_is_refused_naming_the_parameter():
+    room = parse_scenario(str(ROOM))
+    robot, humans = overridden_agents(room, None, [8.0, 0.0], None, None)
+    assert episode_scenario(room, robot, humans, -1.0, -1.0)[0].route == room.route
+    robot, humans = overridden_agents(room, None, [8.0, 1.0], None, None)
+    with pytest.raises(ValueError, match=r'parameter robot_goal = \[8.0, 1.0\]: the scenario'
+                       r"'s route ends at \[8.0, 0.0\]"):
+        episode_scenario(room, robot, humans, -1.0, -1.0)
+
+
+@pytest.mark.parametrize('scan_rate, expected', [
+    (10.0, list(range(10))), (100.0, list(range(10))), (5.0, [0, 2, 4, 6, 8]),
+    (3.0, [0, 3, 6, 9])])
+def test_a_state_gets_a_scan_once_per_scan_period_and_at_most_one_each(scan_rate, expected):
+    got, last = [], None
+    for k in range(10):
+        # realtime stamps jitter around k dt
+        stamp = int(1e8 * k + (3e6 if k % 2 else -3e6))
+        if scan_due(stamp, last, scan_rate, 0.1):
+            got.append(k)
+            last = stamp
+    assert got == expected
+
+
+def test_the_laser_sees_the_nearest_surface_obstacle_or_person_and_nothing_beyond_range():
+    obstacles = StaticObstacles([[4.0, 0.0, 0.5]], (np.array([[-1.0, -2.0], [-1.0, 2.0]]),))
+    sensors = SensorSettings(scan_beams=4, scan_range=5.0)
+    # Heading pi/2: beam 0 (-pi in the robot frame) points along -y, then +x, +y, -x.
+    robot = np.array([0.0, 0.0, np.pi / 2, 0.0])
+    ranges = laser_ranges(obstacles, robot, np.array([[0.0, 2.0], [0.0, 3.0]]), 0.5, sensors)
+    assert np.allclose(ranges, [np.inf, 3.5, 1.5, 1.0])  # nothing; pillar; nearer person; wall
+    assert np.allclose(scan_angles(4), [-np.pi, -np.pi / 2, 0.0, np.pi / 2])
+    far = laser_ranges(obstacles, robot, np.zeros((0, 2)), 0.5,
+                       SensorSettings(scan_beams=4, scan_range=1.2))
+    assert np.allclose(far, [np.inf, np.inf, np.inf, 1.0])

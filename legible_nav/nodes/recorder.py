@@ -20,7 +20,11 @@ was measured is in docs/reliability.md), and leaves no ``metadata.yaml``;
 
 Parameters: ``topics`` (string array; relative names resolve in the node's namespace and
 follow remaps), ``output`` (bag directory, default ``bags/run_<UTC time>``; an existing
-path is refused), ``discovery_period`` (s), ``flush_period`` (s), ``queue_depth``.
+path is refused), ``discovery_period`` (s), ``flush_period`` (s), ``queue_depth``,
+``scan_every``: of each sensor_msgs/LaserScan topic only the first message and then one in
+``scan_every`` is written (1, the default, writes every scan; a 360-beam scan is about
+1.5 kB, 15 kB/s at 10 Hz), counted as they arrive, so what the recorder missed is not
+counted; the closing log line gives the messages written.
 """
 
 from __future__ import annotations
@@ -51,8 +55,10 @@ from rosbags.interfaces import Qos
 DEFAULT_TOPICS = [
     'odom', 'goal_pose', 'cmd_vel', 'local_plan', 'markers', '/diagnostics', '/clock',
     'human/pose', 'human/twist', 'human/odom', 'human/goal_pose', 'human/cmd_vel',
-    'human/predicted_path', 'episode/metrics',
+    'human/predicted_path', 'episode/metrics', 'scan', 'costmap', 'plan',
 ]
+#: The type ``scan_every`` throttles.
+SCAN_TYPE = 'sensor_msgs/msg/LaserScan'
 
 
 def default_output() -> str:
@@ -115,6 +121,8 @@ class _Recording:
     subscription: Subscription
     reliability: ReliabilityPolicy
     durability: DurabilityPolicy
+    every: int = 1              # write one message in this many
+    received: int = 0
 
 
 @dataclass(frozen=True)
@@ -126,6 +134,7 @@ class RecorderSettings:
     discovery_period: float
     flush_period: float
     queue_depth: int
+    scan_every: int = 1            # of LaserScan topics: write one message in this many
 
 
 def declare_settings(node: Node) -> RecorderSettings:
@@ -145,11 +154,14 @@ def declare_settings(node: Node) -> RecorderSettings:
     check_range('flush_period', flush_period, 0.0, 600.0, low_open=True, number_format='g')
     queue_depth = declare(node, 'queue_depth', 100, 'subscription queue per topic (messages)',
                           low=1, high=100000)
+    scan_every = declare(node, 'scan_every', 1, 'of each sensor_msgs/LaserScan topic write '
+                         'the first message, then one in this many (1 = every scan)', low=1,
+                         high=100000)
     if not topics or not all(isinstance(t, str) and t for t in topics):
         raise ValueError(f'parameter topics = {list(topics or [])!r}: list at least one '
                          'topic name')
     return RecorderSettings(tuple(topics), output, discovery_period, flush_period,
-                            queue_depth)
+                            queue_depth, scan_every)
 
 
 class RecorderNode(Node):
@@ -162,6 +174,7 @@ class RecorderNode(Node):
         self.discovery_period = settings.discovery_period
         flush_period = settings.flush_period
         self.queue_depth = settings.queue_depth
+        self.scan_every = settings.scan_every
         self.topics: list[str] = []
         for name in topics:
             try:
@@ -252,9 +265,12 @@ class RecorderNode(Node):
                               f'({err})')
             return
         self.bag.add_topic(topic, msgtype, offered_qos=[bag_qos(i.qos_profile) for i in infos])
-        self._recordings[topic] = _Recording(msgtype, subscription, reliability, durability)
+        every = self.scan_every if msgtype == SCAN_TYPE else 1
+        self._recordings[topic] = _Recording(msgtype, subscription, reliability, durability,
+                                             every)
+        thinned = f', one message in {every}' if every > 1 else ''
         self.get_logger().info(f'recording {topic} ({msgtype}, {_policy_name(reliability)}, '
-                               f'{_policy_name(durability)})')
+                               f'{_policy_name(durability)}{thinned})')
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped[topic] = reason
@@ -273,6 +289,11 @@ class RecorderNode(Node):
     def _on_message(self, topic: str, data: bytes) -> None:
         if self.bag.closed:
             return
+        recording = self._recordings.get(topic)
+        if recording is not None and recording.every > 1:
+            recording.received += 1
+            if (recording.received - 1) % recording.every:
+                return
         try:
             self.bag.write(topic, self.get_clock().now().nanoseconds, data)
         except Exception as err:  # noqa: B902 - keep recording the other topics

@@ -19,6 +19,22 @@ Two modes:
   timing, so the run is exactly reproducible; a lost message is recovered by re-publishing
   the same state after ``lockstep_timeout``.
 
+The scenario's static obstacles and route are published too, each switchable:
+- ``scan`` (sensor_msgs/LaserScan, sensor-data QoS) from the robot, frame ``robot_frame``:
+  ``scan_beams`` beams over a full turn from -pi, out to ``scan_range``, each stopping at
+  the first obstacle or person (a disc of ``body_radius``); +inf for no return. A scan is
+  cast from a state as it is published, stamped with it and published just before it, at
+  most one per state: the first state, then the first one at least 1 / ``scan_rate`` later
+  (in the stamps' time; half a step of slack). So in lockstep a state with a scan comes
+  with the scan of that very state, and a state published again has its scan published
+  again; at ``scan_rate`` >= 1 / dt (the default) every state has one.
+- ``costmap`` (nav_msgs/OccupancyGrid, latched) of the static obstacles in ``frame_id``:
+  cells of ``costmap_resolution`` around them plus ``costmap_margin``, 100 occupied, 0 free
+  (``sim.occupancy_map``); not published without obstacles.
+- ``plan`` (nav_msgs/Path, latched) the scenario's route in ``frame_id``; not published
+  without a route.
+The simulated humans avoid the obstacles through ``World``, as in process.
+
 The goals (``goal_pose``, ``<id>/goal_pose``) are latched (transient local) and published
 again whenever a new volatile subscription appears (at once, then ``GOAL_REPEATS_S``
 later), so a volatile subscription -- one that also hears RViz's goals -- gets them too.
@@ -43,27 +59,33 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from legible_nav.core.obstacles import StaticObstacles
 from legible_nav.core.params import Limits
 from legible_nav.evaluation.metrics import (diagnostic_number, episode_metrics,
                                             planner_episode_metrics, planner_status_values,
                                             timing_stats)
 from legible_nav.evaluation.store import json_ready
 from legible_nav.nodes import conversions as conv
+from legible_nav.nodes import obstacle_messages as obstacle_msgs
 from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import declare, quiet_after_shutdown, Throttle
 from legible_nav.nodes.ros_params import declare_fields
 from legible_nav.nodes.simulator_setup import (episode_scenario, human_models, human_topic_ids,
-                                               MODES, overridden_agents, SimulatorSettings)
+                                               laser_ranges, MODES, overridden_agents,
+                                               scan_due, SensorSettings, SimulatorSettings)
 from legible_nav.sim.humans import HUMAN_MODELS
+from legible_nav.sim.occupancy_map import occupancy_map
 from legible_nav.sim.scenarios import parse_scenario, Scenario
 from legible_nav.sim.world import DEFAULT_NOISE, TELEOP, World
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
+from nav_msgs.msg import Path as PathMsg
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 
 
@@ -100,6 +122,37 @@ def _declare_scenario(node: Node) -> tuple[Scenario, bool]:
                         "its goal (m); 0 = never; negative = the scenario's", low=-1.0,
                         high=100.0, read_only=True)
     return episode_scenario(scenario, robot, humans, duration, tolerance)
+
+
+def _declare_sensors(node: Node) -> SensorSettings:
+    """Declare the parameters of the scan, the costmap and the route (``plan``)."""
+    d = SensorSettings()
+    # Keyword arguments are evaluated in order: the parameters are declared as listed.
+    return SensorSettings(
+        publish_scan=declare(node, 'publish_scan', d.publish_scan, 'publish a simulated '
+                             'laser scan from the robot on scan (sensor_msgs/LaserScan)',
+                             read_only=True),
+        scan_rate=declare(node, 'scan_rate', d.scan_rate, 'scans per second of simulated '
+                          'time, at most one per state (dt)', low=0.01, high=1000.0,
+                          read_only=True),
+        scan_beams=declare(node, 'scan_beams', d.scan_beams, 'beams of a scan, a full turn '
+                           'from -pi', low=4, high=100000, read_only=True),
+        scan_range=declare(node, 'scan_range', d.scan_range, 'range of the laser (m): no '
+                           'return (+inf) beyond', low=0.1, high=1000.0, read_only=True),
+        body_radius=declare(node, 'body_radius', d.body_radius, "radius of each person's "
+                            'body as the laser sees it (m): half the collision radius',
+                            low=0.0, high=10.0, read_only=True),
+        publish_costmap=declare(node, 'publish_costmap', d.publish_costmap, 'publish the '
+                                "scenario's static obstacles on costmap (nav_msgs/"
+                                'OccupancyGrid, latched)', read_only=True),
+        costmap_resolution=declare(node, 'costmap_resolution', d.costmap_resolution,
+                                   'costmap cell size (m)', low=0.005, high=10.0,
+                                   read_only=True),
+        costmap_margin=declare(node, 'costmap_margin', d.costmap_margin, 'free border of '
+                               'the costmap around the obstacles (m)', low=0.0, high=100.0,
+                               read_only=True),
+        publish_plan=declare(node, 'publish_plan', d.publish_plan, "publish the scenario's "
+                             'route on plan (nav_msgs/Path, latched)', read_only=True))
 
 
 def declare_settings(node: Node) -> SimulatorSettings:
@@ -155,7 +208,8 @@ def declare_settings(node: Node) -> SimulatorSettings:
                                     'fallbacks)', low=0.0, high=60.0),
         publish_clock=declare(node, 'publish_clock', False, 'realtime: also publish /clock '
                               '(the time of each state, every step), for nodes with '
-                              'use_sim_time; lockstep always publishes it', read_only=True))
+                              'use_sim_time; lockstep always publishes it', read_only=True),
+        sensors=_declare_sensors(node))
     # Checked once everything is declared, so that --help lists every parameter.
     if mode == 'lockstep' and not cmd_vel_stamped:
         raise ValueError('parameter mode = lockstep needs cmd_vel_stamped = true: each '
@@ -177,6 +231,9 @@ class SimulatorNode(Node):
         if s.never_end:
             self.world.max_steps = 2**62
         self.teleop = {i for i, m in enumerate(s.models) if m == TELEOP}
+        self.obstacles = StaticObstacles(s.scenario.obstacle_points(),
+                                         s.scenario.obstacle_polygons())
+        self._scan: tuple[int, LaserScan] | None = None     # the last scan: stamp, message
         self.dt_ns = int(round(s.dt * conv.NS_PER_S))
         self._create_publishers()
         self._create_subscriptions()
@@ -200,6 +257,7 @@ class SimulatorNode(Node):
         self._goal_due: list[list[float]] = [[] for _ in self._goal_messages]
         for publisher, message in self._goal_messages:
             publisher.publish(message)
+        self._publish_map_and_route()
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(GOAL_CHECK_PERIOD_S, self._republish_goals, clock=wall)
         if s.mode == 'lockstep':
@@ -220,6 +278,13 @@ class SimulatorNode(Node):
         self.metrics_pub = self.create_publisher(String, 'episode/metrics', latched)
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) \
             if self.settings.mode == 'lockstep' or self.settings.publish_clock else None
+        sensors = self.settings.sensors
+        self.scan_pub = self.create_publisher(LaserScan, 'scan', qos_profile_sensor_data) \
+            if sensors.publish_scan else None
+        self.costmap_pub = self.create_publisher(OccupancyGrid, 'costmap', latched) \
+            if sensors.publish_costmap else None
+        self.plan_pub = self.create_publisher(PathMsg, 'plan', latched) \
+            if sensors.publish_plan else None
         self.agent_pubs = {}
         for name in [*self.settings.human_ids, *self.settings.peripheral_ids]:
             self.agent_pubs[name] = (
@@ -417,6 +482,7 @@ class SimulatorNode(Node):
             if self.clock_pub is not None:
                 self.clock_pub.publish(ClockMsg(clock=conv.ns_to_stamp(stamp_ns)))
         stamp = conv.ns_to_stamp(stamp_ns)
+        self._publish_scan(stamp_ns, repeat)
         self.published_at = time.monotonic()
         self.odom_pub.publish(conv.state_to_odometry(world.robot, stamp, s.frame_id,
                                                      s.robot_frame, self.last_omega))
@@ -429,6 +495,48 @@ class SimulatorNode(Node):
             pose_pub.publish(conv.state_to_pose(state, stamp, s.frame_id))
             twist_pub.publish(conv.state_to_twist(state, stamp, body))
             odom_pub.publish(conv.state_to_odometry(state, stamp, s.frame_id, body, omega))
+
+    def _publish_scan(self, stamp_ns: int, repeat: bool) -> None:
+        """Publish the scan of the state about to be published, if it has one (scan_due)."""
+        if self.scan_pub is None:
+            return
+        s, world = self.settings, self.world
+        if repeat:
+            if self._scan is not None and self._scan[0] == stamp_ns:
+                self.scan_pub.publish(self._scan[1])
+            return
+        last = None if self._scan is None else self._scan[0]
+        if not scan_due(stamp_ns, last, s.sensors.scan_rate, s.dt):
+            return
+        bodies = np.vstack([world.human[:, :2], world.peripheral[:, :2]])
+        ranges = laser_ranges(self.obstacles, world.robot, bodies, s.sensors.body_radius,
+                              s.sensors)
+        msg = obstacle_msgs.scan_message(ranges, conv.ns_to_stamp(stamp_ns), s.robot_frame,
+                                         s.sensors.scan_range,
+                                         max(1.0 / s.sensors.scan_rate, s.dt))
+        self._scan = (stamp_ns, msg)
+        self.scan_pub.publish(msg)
+
+    def _publish_map_and_route(self) -> None:
+        """Publish the costmap of the static obstacles and the route, once (latched)."""
+        s, log = self.settings, self.get_logger()
+        stamp = conv.ns_to_stamp(0)      # as the goals: static, valid from the start
+        if self.costmap_pub is not None:
+            grid = occupancy_map(self.obstacles, s.sensors.costmap_resolution,
+                                 s.sensors.costmap_margin)
+            if grid is None:
+                log.info('no static obstacles in the scenario: no costmap')
+            else:
+                self.costmap_pub.publish(obstacle_msgs.occupancy_grid_message(
+                    grid, stamp, s.frame_id))
+                log.info(f'costmap: {grid.width} x {grid.height} cells of '
+                         f'{grid.resolution:g} m from {grid.origin}')
+        if self.plan_pub is not None:
+            if not s.scenario.route:
+                log.info('no route in the scenario: no plan')
+            else:
+                self.plan_pub.publish(obstacle_msgs.route_to_path(
+                    np.array(s.scenario.route), stamp, s.frame_id))
 
     def episode_metrics(self) -> dict[str, Any]:
         """Return the metrics of the episode so far, in the ``episode --json`` schema."""

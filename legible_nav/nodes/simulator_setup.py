@@ -4,7 +4,8 @@ The simulator node's settings and their checks, without ROS.
 The node (``nodes/simulator.py``) declares its parameters and hands their values here: the
 scenario's start and goal overrides, the episode's end, each human's model and topic id are
 checked without a node or DDS. Every error is a ValueError naming the parameter, the message
-the node ends with at start-up.
+the node ends with at start-up. The simulated laser is here too: which states get a scan
+(``scan_due``) and the ranges it measures (``laser_ranges``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-from legible_nav.core.params import Limits
+from legible_nav.core.obstacles import StaticObstacles
+from legible_nav.core.params import AgentCost, Limits
 from legible_nav.sim.humans import HUMAN_MODELS
 from legible_nav.sim.scenarios import AgentSpec, Scenario
 from legible_nav.sim.world import TELEOP
@@ -21,6 +23,23 @@ import numpy as np
 
 
 MODES = ('lockstep', 'realtime')
+#: The radius of a person's body as the laser sees it: half the default collision radius.
+BODY_RADIUS = AgentCost().collision_radius / 2
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """The simulated laser (``scan``), the costmap and the route (``plan``) the node publishes."""
+
+    publish_scan: bool = True
+    scan_rate: float = 10.0           # Hz, at most one scan per state
+    scan_beams: int = 360             # a full turn from -pi
+    scan_range: float = 10.0          # m
+    body_radius: float = BODY_RADIUS  # m, each person's disc in the scan
+    publish_costmap: bool = True
+    costmap_resolution: float = 0.05  # m per cell
+    costmap_margin: float = 1.0       # m of free cells around the obstacles
+    publish_plan: bool = True
 
 
 @dataclass(frozen=True)
@@ -49,6 +68,7 @@ class SimulatorSettings:
     method_label: str
     diagnostics_timeout: float
     publish_clock: bool = False    # realtime: publish /clock (lockstep always does)
+    sensors: SensorSettings = SensorSettings()
 
     @property
     def peripheral_ids(self) -> list[str]:
@@ -108,6 +128,11 @@ def episode_scenario(scenario: Scenario, robot: AgentSpec, humans: tuple[AgentSp
     A positive duration and a non-negative goal tolerance replace the scenario's; a negative
     one keeps it.
     """
+    route = scenario.route
+    if route and np.hypot(*(np.subtract(route[-1], robot.goal[:2]))) > 1e-6:
+        raise ValueError(f"parameter robot_goal = {list(robot.goal[:2])}: the scenario's "
+                         f'route ends at {list(route[-1])}, its robot goal; a route ends at '
+                         'the goal')
     changes: dict[str, Any] = {'robot': robot, 'humans': humans}
     if duration > 0:
         changes['duration'] = duration
@@ -139,3 +164,35 @@ def human_topic_ids(ids: Sequence[str] | None, n_humans: int) -> tuple[str, ...]
         raise ValueError(f'parameter humans lists {len(human_ids)} ids for the '
                          f'{n_humans} humans of the scenario')
     return tuple(human_ids)
+
+
+def scan_due(stamp_ns: int, last_scan_ns: int | None, scan_rate: float, dt: float) -> bool:
+    """
+    Tell whether the state stamped stamp_ns gets a scan: the first, then one per 1/scan_rate.
+
+    Half a step of slack: at scan_rate = 1/dt every state gets one despite jitter of the
+    stamps (realtime), and above it still every state, never more.
+    """
+    if last_scan_ns is None:
+        return True
+    return (stamp_ns - last_scan_ns) * 1e-9 >= 1.0 / scan_rate - dt / 2
+
+
+def scan_angles(beams: int) -> np.ndarray:
+    """Return the beams' angles in the laser's frame: a full turn from -pi, evenly spaced."""
+    return -np.pi + 2.0 * np.pi * np.arange(beams) / beams
+
+
+def laser_ranges(obstacles: StaticObstacles, robot: np.ndarray, bodies: np.ndarray,
+                 body_radius: float, sensors: SensorSettings) -> np.ndarray:
+    """
+    Return the ranges a laser at the robot's centre measures, beam k at scan_angles(B)[k].
+
+    The static obstacles and every body at ``bodies`` (K, 2) (people, as discs of
+    body_radius) are seen, each beam stopping at the first surface; inf for no return
+    within scan_range.
+    """
+    angles = float(robot[2]) + scan_angles(sensors.scan_beams)
+    bodies = np.asarray(bodies, float).reshape(-1, 2)
+    discs = np.column_stack([bodies, np.full(len(bodies), body_radius)])
+    return obstacles.ray_cast(robot[:2], angles, sensors.scan_range, discs=discs)

@@ -2,7 +2,10 @@
 ROS 2 node ``viewer``: a live top-down view with keyboard driving of a human.
 
 It draws the robot and every human with their collision discs, trails and goals, the robot's
-plan (``local_plan``), the planner's predictions of the humans (``<id>/predicted_path``) and a
+plan (``local_plan``), the planner's predictions of the humans (``<id>/predicted_path``), the
+static obstacles (``costmap``, nav_msgs/OccupancyGrid, latched: occupied cells dark), the
+latest laser returns (``scan``, sensor_msgs/LaserScan, orange dots), the route (``plan``,
+nav_msgs/Path, latched, purple dashes) and a
 status line (the planner's status marker, the keyboard command, the episode metrics when
 ``episode/metrics`` arrives). Keys drive the human ``teleop_human``: they publish
 geometry_msgs/Twist on ``<teleop_human>/cmd_vel``, one message per key press, as
@@ -15,6 +18,11 @@ no display, or ``MPLBACKEND=Agg``) it renders offscreen -- no window, so no keyb
 writes PNG frames to ``frames_dir``, for tests and for making a video: ``save_rate`` frames
 per second (1 by default; the view is redrawn at ``frame_rate``), at most ``max_frames``
 (3600 by default, an hour at 1 per second, about 0.1 GB; 0 = no cap).
+
+The obstacles and the route come from the topics, not from a scenario, so the viewer shows a
+real robot's too. A scan in the world frame is drawn as it is; one in the robot's frame (the
+``child_frame_id`` of ``odom``) is placed with the robot's pose of the same stamp (the
+latest one when none has it): no tf2 lookup, the simulator's laser is at the robot's centre.
 
 The parameters are declared in ``declare_settings``; ``viewer_settings`` (without ROS or
 matplotlib) checks them, turns key presses into commands and chooses the area shown.
@@ -33,14 +41,16 @@ from typing import Any
 
 from geometry_msgs.msg import PoseStamped, Twist
 from legible_nav.nodes import conversions as conv
+from legible_nav.nodes import obstacle_messages as obstacle_msgs
 from legible_nav.nodes.common import run_node
 from legible_nav.nodes.node_tools import declare, quiet_after_shutdown
 from legible_nav.nodes.viewer_settings import ViewerSettings
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from nav_msgs.msg import Path as PathMsg
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
@@ -52,6 +62,11 @@ KEY_HELP = 'keys: w/s or up/down speed, a/d or left/right turn, space stop'
 NO_KEYBOARD = 'no keyboard: no display'
 #: Default of max_frames: an hour of frames at the default save_rate (1 per second).
 MAX_FRAMES = 3600
+SCAN_COLOR = (1.0, 0.5, 0.05)           # tab:orange
+ROUTE_COLOR = (0.58, 0.40, 0.74)        # tab:purple
+OBSTACLE_GREY = 0.25                    # an occupied cell; free cells are not drawn
+#: Robot poses kept to place a scan taken in the robot's frame (by stamp).
+POSE_HISTORY = 50
 
 
 def display_available() -> bool:
@@ -113,6 +128,12 @@ class ViewerNode(Node):
         self.humans: dict[str, np.ndarray] = {}
         self.human_goals: dict[str, np.ndarray] = {}
         self.plan: np.ndarray | None = None
+        self.robot_frame = ''                       # odom's child_frame_id
+        self.poses = collections.OrderedDict()      # stamp (ns) -> robot state
+        self.scan: np.ndarray | None = None          # (N, 2) in the world frame
+        self.costmap = None                          # OccupancyMap
+        self.costmap_new = False
+        self.route: np.ndarray | None = None         # (R, 2)
         self.predictions: dict[str, np.ndarray] = {}
         self.trails = {name: collections.deque(maxlen=TRAIL_LENGTH)
                        for name in ['robot', *s.human_ids]}
@@ -159,6 +180,9 @@ class ViewerNode(Node):
         self.create_subscription(PathMsg, 'local_plan', self._on_plan, 10)
         self.create_subscription(MarkerArray, 'markers', self._on_markers, 10)
         self.create_subscription(String, 'episode/metrics', self._on_metrics, latched)
+        self.create_subscription(LaserScan, 'scan', self._on_scan, qos_profile_sensor_data)
+        self.create_subscription(OccupancyGrid, 'costmap', self._on_costmap, latched)
+        self.create_subscription(PathMsg, 'plan', self._on_route, latched)
         for name in self.settings.human_ids:
             self.create_subscription(PoseStamped, f'{name}/pose',
                                      lambda m, n=name: self._on_human(n, m),
@@ -178,6 +202,51 @@ class ViewerNode(Node):
         with self.lock:
             self.robot = state
             self.trails['robot'].append(state[:2].copy())
+            self.robot_frame = conv.normalize_frame(msg.child_frame_id)
+            self.poses[conv.stamp_to_ns(msg.header.stamp)] = state
+            while len(self.poses) > POSE_HISTORY:
+                self.poses.popitem(last=False)
+
+    def _on_scan(self, msg: LaserScan) -> None:
+        try:
+            points = obstacle_msgs.scan_points(msg)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'scan: {err}', throttle_duration_sec=5.0)
+            return
+        frame = conv.normalize_frame(msg.header.frame_id)
+        with self.lock:
+            if frame != conv.normalize_frame(self.settings.frame_id):
+                pose = self.poses.get(conv.stamp_to_ns(msg.header.stamp), self.robot)
+                if frame != self.robot_frame or pose is None:
+                    self.get_logger().warning(
+                        f'scan in frame {frame!r}: neither the world frame '
+                        f'{self.settings.frame_id!r} nor the robot frame of odom '
+                        f'{self.robot_frame!r} (odom not heard yet?); not drawn',
+                        throttle_duration_sec=5.0)
+                    return
+                c, s_ = math.cos(pose[2]), math.sin(pose[2])
+                points = points @ np.array([[c, s_], [-s_, c]]) + pose[:2]
+            self.scan = points
+
+    def _on_costmap(self, msg: OccupancyGrid) -> None:
+        try:
+            conv.check_frame(msg.header.frame_id, self.settings.frame_id, 'costmap')
+            grid = obstacle_msgs.occupancy_grid_to_map(msg)
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'costmap: {err}', throttle_duration_sec=5.0)
+            return
+        with self.lock:
+            self.costmap, self.costmap_new = grid, True
+
+    def _on_route(self, msg: PathMsg) -> None:
+        try:
+            conv.check_frame(msg.header.frame_id, self.settings.frame_id, 'plan')
+            route = conv.path_to_xy_yaw(msg)[:, :2]
+        except conv.InvalidMessage as err:
+            self.get_logger().warning(f'plan: {err}', throttle_duration_sec=5.0)
+            return
+        with self.lock:
+            self.route = route
 
     def _on_goal(self, msg: PoseStamped) -> None:
         try:
@@ -272,6 +341,9 @@ class ViewerNode(Node):
         self.robot_trail, = ax.plot([], [], '-', color=robot_c, lw=1, alpha=0.6)
         self.robot_goal_art, = ax.plot([], [], '*', ms=14, color=robot_c)
         self.plan_art, = ax.plot([], [], '.-', color=robot_c, ms=3, lw=1, label='robot plan')
+        self.costmap_art = None       # made when the first costmap arrives
+        self.route_art, = ax.plot([], [], '--', color=ROUTE_COLOR, lw=1.5, zorder=1)
+        self.scan_art, = ax.plot([], [], '.', color=SCAN_COLOR, ms=3, zorder=3)
         self.human_arts = {}
         for name in self.settings.human_ids:
             disc = Circle((0, 0), radius, color=human_c, alpha=0.5, visible=False)
@@ -303,7 +375,16 @@ class ViewerNode(Node):
             plan, preds = self.plan, dict(self.predictions)
             trails = {k: np.array(v) for k, v in self.trails.items()}
             status, metrics = self.status, self.metrics_text
+            scan, route = self.scan, self.route
+            costmap = self.costmap if self.costmap_new else None
+            self.costmap_new = False
         r = self.settings.agent_radius
+        if costmap is not None:
+            self._draw_costmap(costmap)
+        if scan is not None:
+            self.scan_art.set_data(scan[:, 0], scan[:, 1])
+        if route is not None:
+            self.route_art.set_data(route[:, 0], route[:, 1])
         if robot is not None:
             self.robot_disc.center = (robot[0], robot[1])
             self.robot_disc.set_visible(True)
@@ -335,9 +416,27 @@ class ViewerNode(Node):
             lines.append(metrics)
         self.status_art.set_text('\n'.join(lines))
         x0, x1, y0, y1 = self.settings.shown_area([robot, goal, *humans.values(),
-                                                   *goals.values()])
+                                                   *goals.values(),
+                                                   *(route if route is not None else [])])
         self.ax.set_xlim(x0, x1)
         self.ax.set_ylim(y0, y1)
+
+    def _draw_costmap(self, grid: Any) -> None:
+        """Show a map's cells: grey as dark as the cost (occupied darkest), unknown light."""
+        value = grid.cells.astype(float)
+        rgba = np.zeros(grid.cells.shape + (4,))
+        known = value >= 0
+        rgba[known, :3] = OBSTACLE_GREY
+        rgba[known, 3] = np.clip(value[known], 0, 100) / 100
+        rgba[~known] = (0.8, 0.8, 0.8, 0.3)
+        x0, y0 = grid.origin
+        extent = (x0, x0 + grid.width * grid.resolution, y0, y0 + grid.height * grid.resolution)
+        if self.costmap_art is None:
+            self.costmap_art = self.ax.imshow(rgba, origin='lower', extent=extent, zorder=0,
+                                              interpolation='nearest')
+        else:
+            self.costmap_art.set_data(rgba)
+            self.costmap_art.set_extent(extent)
 
     @quiet_after_shutdown
     def _on_frame(self) -> None:

@@ -1,0 +1,98 @@
+"""
+The simulator's obstacle messages <-> arrays: LaserScan, OccupancyGrid and a route as a Path.
+
+Pure functions of message objects, like ``conversions``: the simulator builds its ``scan``,
+``costmap`` and ``plan`` here and the viewer reads them back. Invalid input raises
+``conversions.InvalidMessage`` with a reason.
+"""
+
+from __future__ import annotations
+
+from array import array
+import math
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose
+from legible_nav.nodes import conversions as conv
+from legible_nav.nodes.simulator_setup import scan_angles
+from legible_nav.sim.occupancy_map import OccupancyMap
+from nav_msgs.msg import OccupancyGrid, Path
+import numpy as np
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Header
+
+
+def scan_message(ranges: np.ndarray, stamp: Time, frame_id: str, max_range: float,
+                 scan_time: float = 0.0) -> LaserScan:
+    """
+    sensor_msgs/LaserScan of a full turn of ranges (B,), beam k at ``scan_angles(B)[k]``.
+
+    A beam that hits nothing within max_range is +inf (REP 117); ``time_increment`` is 0:
+    every beam is of the same instant.
+    """
+    ranges = np.asarray(ranges, float)
+    msg = LaserScan()
+    msg.header = Header(stamp=stamp, frame_id=frame_id)
+    angles = scan_angles(len(ranges))
+    msg.angle_min = float(angles[0])
+    msg.angle_increment = 2.0 * math.pi / len(ranges)
+    msg.angle_max = msg.angle_min + (len(ranges) - 1) * msg.angle_increment
+    msg.time_increment = 0.0
+    msg.scan_time = float(scan_time)
+    msg.range_min = 0.0
+    msg.range_max = float(max_range)
+    msg.ranges = array('f', np.where(ranges <= max_range, ranges, math.inf).astype(np.float32)
+                       .tobytes())
+    return msg
+
+
+def scan_points(msg: LaserScan) -> np.ndarray:
+    """Return (N, 2) points of the scan's returns in its frame (inf, NaN, out of range left)."""
+    ranges = np.asarray(msg.ranges, float)
+    angles = msg.angle_min + msg.angle_increment * np.arange(len(ranges))
+    if not (math.isfinite(msg.angle_min) and math.isfinite(msg.angle_increment)):
+        raise conv.InvalidMessage(f'scan angles are not finite: angle_min {msg.angle_min}, '
+                                  f'angle_increment {msg.angle_increment}')
+    valid = np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max)
+    r, a = ranges[valid], angles[valid]
+    return np.column_stack([r * np.cos(a), r * np.sin(a)])
+
+
+def occupancy_grid_message(grid: OccupancyMap, stamp: Time, frame_id: str) -> OccupancyGrid:
+    """nav_msgs/OccupancyGrid of a map (axis-aligned: identity orientation)."""
+    msg = OccupancyGrid()
+    msg.header = Header(stamp=stamp, frame_id=frame_id)
+    msg.info.map_load_time = stamp
+    msg.info.resolution = float(grid.resolution)
+    msg.info.width, msg.info.height = grid.width, grid.height
+    msg.info.origin = Pose()
+    msg.info.origin.position.x, msg.info.origin.position.y = grid.origin
+    msg.info.origin.orientation.w = 1.0
+    msg.data = array('b', grid.cells.astype(np.int8).tobytes())
+    return msg
+
+
+def occupancy_grid_to_map(msg: OccupancyGrid) -> OccupancyMap:
+    """Return the map of an OccupancyGrid; InvalidMessage if rotated, non-finite or short."""
+    info = msg.info
+    x, y, yaw = conv.pose_to_xy_yaw(info.origin, 'costmap origin')
+    if abs(yaw) > 1e-9:
+        raise conv.InvalidMessage(f'costmap origin rotated by {yaw:.3f} rad: only '
+                                  'axis-aligned maps are drawn')
+    if not (math.isfinite(info.resolution) and info.resolution > 0):
+        raise conv.InvalidMessage(f'costmap resolution {info.resolution} is not > 0')
+    if len(msg.data) != info.width * info.height:
+        raise conv.InvalidMessage(f'costmap has {len(msg.data)} cells for '
+                                  f'{info.width} x {info.height}')
+    cells = np.asarray(msg.data, np.int8).reshape(info.height, info.width)
+    return OccupancyMap((x, y), float(info.resolution), cells)
+
+
+def route_to_path(route: np.ndarray, stamp: Time, frame_id: str) -> Path:
+    """nav_msgs/Path of a route (R, 2), each pose heading to the next point, all at stamp."""
+    points = np.asarray(route, float).reshape(-1, 2)
+    step = np.diff(points, axis=0)
+    yaws = np.arctan2(step[:, 1], step[:, 0]) if len(step) else np.zeros(0)
+    yaws = np.append(yaws, yaws[-1] if len(yaws) else 0.0)
+    states = np.column_stack([points, yaws, np.zeros(len(points))])
+    return conv.states_to_path(states, stamp, frame_id, dt=0.0)
