@@ -15,6 +15,7 @@ import time
 
 from legible_nav.recording.bag_reader import read_bag
 from legible_nav.recording.bag_recovery import recover_bag
+import numpy as np
 import pytest
 from ros_harness import mcap_messages, param_args
 import yaml
@@ -289,3 +290,52 @@ def test_use_sim_time_stamps_messages_with_the_simulated_clock(
     assert len(odom_stamps) == 5
     assert all(sim_start_ns <= s <= sim_now_ns for s in odom_stamps), odom_stamps
     assert any(topic == '/clock' for topic, _, _, _ in got)
+
+
+def stamp(message) -> int:
+    """Return the header stamp of a decoded message in nanoseconds."""
+    return message.header.stamp.sec * 10**9 + message.header.stamp.nanosec
+
+
+def test_the_simulators_scan_costmap_and_route_are_recorded_one_scan_in_scan_every(
+        start_node, ros_node, tmp_path):
+    from legible_nav.core.obstacles import StaticObstacles
+    from legible_nav.sim.occupancy_map import occupancy_map
+    from legible_nav.sim.scenarios import parse_scenario
+
+    room_file = Path(__file__).parent / 'data' / 'obstacle_room.yaml'
+    bag_dir = tmp_path / 'room_bag'
+    sim = start_node('simulator', *param_args({
+        'scenario': room_file, 'mode': 'realtime', 'human_mode': 'constant_velocity',
+        'duration': 0.0}))
+    recorder = start_node('recorder', *param_args({
+        'output': bag_dir, 'topics': ['odom', 'scan', 'costmap', 'plan'], 'scan_every': 3,
+        'discovery_period': 0.2}))
+    recorder.wait_for_output(r'recording /scan \(sensor_msgs/msg/LaserScan, best_effort, '
+                             r'volatile, one message in 3\)', 30)
+    recorder.wait_for_output(r'recording /costmap \(nav_msgs/msg/OccupancyGrid, reliable, '
+                             r'transient_local\)', 10)
+    time.sleep(2.0)                           # about 20 states and scans
+    assert recorder.stop() == 0, recorder.output()
+    assert sim.running, sim.output()
+
+    by_topic: dict[str, list] = {}
+    for topic, _, _, decoded in mcap_messages(bag_dir):
+        by_topic.setdefault(topic, []).append(decoded)
+    room = parse_scenario(str(room_file))
+    # The latched costmap and route, recorded although published before the recorder came.
+    (costmap,), (plan,) = by_topic['/costmap'], by_topic['/plan']
+    grid = occupancy_map(StaticObstacles(room.obstacle_points(), room.obstacle_polygons()),
+                         0.05, 1.0)
+    assert (costmap.info.width, costmap.info.height) == (grid.width, grid.height)
+    assert list(costmap.data) == grid.cells.ravel().tolist()
+    assert [(p.pose.position.x, p.pose.position.y) for p in plan.poses] == list(room.route)
+    # Every state's odom is recorded; of the scans, one per three states.
+    states = [stamp(m) for m in by_topic['/odom']]
+    scans = [stamp(m) for m in by_topic['/scan']]
+    assert len(states) >= 12 and len(scans) >= 4, (len(states), len(scans))
+    assert set(scans) <= set(states)
+    steps = np.diff([states.index(s) for s in scans])
+    assert np.all(steps == 3), steps
+    assert all(len(m.ranges) == 360 and m.header.frame_id == 'base_link'
+               for m in by_topic['/scan'])

@@ -66,6 +66,14 @@ def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp
     assert viewer.running
 
 
+def _axes_interior(image: np.ndarray) -> np.ndarray:
+    """Return the image inside the axes' frame (the black spines), without labels or ticks."""
+    black = np.all(image[:, :, :3] < 0.05, axis=2)
+    rows = np.flatnonzero(black.mean(axis=1) > 0.5)
+    cols = np.flatnonzero(black.mean(axis=0) > 0.5)
+    return image[rows.min() + 2:rows.max() - 1, cols.min() + 2:cols.max() - 1]
+
+
 def _frames(directory: Path) -> list[Path]:
     return sorted(directory.glob('frame_*.png'))
 
@@ -117,3 +125,49 @@ def test_keys_drive_the_human_with_one_twist_per_press(ros_env, ros_node):
         rclpy.try_shutdown(context=context)
     assert received == [(0.25, 0.0), (0.5, 0.0), (0.75, 0.0), (0.75, 0.2), (0.75, 0.0),
                         (0.75, -0.2), (0.0, 0.0)]      # 'q' is not a driving key
+
+
+def test_headless_viewer_draws_the_simulators_obstacles_scan_and_route(start_node, tmp_path):
+    from legible_nav.nodes import conversions as conv
+    from legible_nav.nodes.viewer import OBSTACLE_GREY, ROUTE_COLOR, SCAN_COLOR
+    from matplotlib.image import imread
+    from scipy.ndimage import distance_transform_edt
+
+    room = Path(__file__).parent / 'data' / 'obstacle_room.yaml'
+    frames = tmp_path / 'frames'
+    viewer = start_node('viewer', '-p', 'headless:=true', '-p', f'frames_dir:={frames}',
+                        '-p', 'view:=[-2.0, 10.0, -4.0, 3.0]', '-p', 'save_rate:=10.0')
+    # Turned and off the origin: the scan, in the robot's frame, is placed with its pose.
+    sim = start_node('simulator', '-p', f'scenario:={room}', '-p', 'mode:=realtime',
+                     '-p', 'human_mode:=constant_velocity', '-p', 'duration:=0.0',
+                     '-p', 'robot_start:=[0.5, -0.5, 0.6, 0.0]')
+    sim.wait_for_output('costmap: 240 x 140 cells', 30)
+    viewer.wait_for_output('headless', 30)
+    time.sleep(0.5)                           # the data on its way to the viewer
+    ready = len(_frames(frames))
+    deadline = time.monotonic() + 30
+    while len(_frames(frames)) < ready + 3 and time.monotonic() < deadline:
+        time.sleep(0.1)                      # a few frames after the data arrived
+    written = _frames(frames)
+    assert len(written) >= ready + 3, viewer.output()
+    image = _axes_interior(imread(written[-2]))    # (the newest may be being written)
+    grey = np.zeros(image.shape[:2], bool)
+    grey[tuple(_pixels_near(image, [OBSTACLE_GREY] * 3).T)] = True
+    person = np.zeros_like(grey)
+    person[tuple(_pixels_near(image, 0.5 * np.array(conv.HUMAN_COLOR) + 0.5).T)] = True
+    scan = _pixels_near(image, SCAN_COLOR, tol=0.1)
+    route = _pixels_near(image, ROUTE_COLOR, tol=0.1)
+    # The box, the pillar and the 10 m wall as occupied cells; the wall spans the most.
+    assert grey.sum() > 2000, grey.sum()
+    rows, cols = np.nonzero(grey)
+    wall = rows >= rows.max() - 3              # (orange returns drawn over parts of it)
+    assert np.ptp(cols[wall]) > 0.6 * np.ptp(cols), (np.ptp(cols[wall]), np.ptp(cols))
+    # Each laser return is drawn on an obstacle's cells or on the person's disc.
+    assert len(scan) > 50 and len(route) > 50, (len(scan), len(route))
+    to_grey = distance_transform_edt(~grey)[tuple(scan.T)]
+    to_person = distance_transform_edt(~person)[tuple(scan.T)]
+    assert np.all(np.minimum(to_grey, to_person) <= 4), np.minimum(to_grey, to_person).max()
+    assert np.count_nonzero(to_person <= 4) > 5 and np.count_nonzero(to_grey <= 2) > 40
+    # The route runs from the robot's start (x = 0) to its goal (x = 8): 8 of the 12 m.
+    assert np.ptp(route[:, 1]) > 0.5 * np.ptp(cols), np.ptp(route[:, 1])
+    assert viewer.running and sim.running, viewer.output() + sim.output()

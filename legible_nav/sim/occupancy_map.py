@@ -5,7 +5,8 @@ The grid is axis-aligned in the world frame and covers the obstacles plus a marg
 origin is a multiple of the resolution, so that a cell's edges lie on round coordinates. A
 cell is occupied (``OCCUPIED``) when its centre is inside an obstacle or within half a cell of
 a surface -- a thin wall (a two-vertex polygon) has no inside, and a surface passing through a
-cell marks it; one along the edge between two cells marks both -- and free (``FREE``) otherwise; these are nav_msgs/OccupancyGrid's values.
+cell marks it; one along the edge between two cells marks both -- and free (``FREE``)
+otherwise; these are nav_msgs/OccupancyGrid's values.
 Rows run along y, columns along x, the first cell at the origin (the message's row-major
 order).
 """
