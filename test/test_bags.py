@@ -29,7 +29,8 @@ NODE_TYPES = [
     'nav_msgs/msg/Odometry', 'nav_msgs/msg/Path', 'geometry_msgs/msg/PoseStamped',
     'geometry_msgs/msg/Twist', 'geometry_msgs/msg/TwistStamped',
     'visualization_msgs/msg/MarkerArray', 'diagnostic_msgs/msg/DiagnosticArray',
-    'rosgraph_msgs/msg/Clock', 'std_msgs/msg/String',
+    'rosgraph_msgs/msg/Clock', 'std_msgs/msg/String', 'sensor_msgs/msg/LaserScan',
+    'nav_msgs/msg/OccupancyGrid',
 ]
 
 
