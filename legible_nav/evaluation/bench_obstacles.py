@@ -39,8 +39,8 @@ def scan_points(obs: Observation, scenario: Scenario) -> np.ndarray:
     shapes = StaticObstacles(scenario.obstacle_points(), scenario.obstacle_polygons())
     x, y, heading = obs.robot_state[:3]
     angles = heading + np.linspace(-np.pi, np.pi, SCAN_BEAMS, endpoint=False)
-    people = np.column_stack([obs.human_states[:, :2], np.full(len(obs.human_states),
-                                                                BODY_RADIUS)])
+    people = np.column_stack([obs.human_states[:, :2],
+                              np.full(len(obs.human_states), BODY_RADIUS)])
     ranges = shapes.ray_cast(np.array([x, y]), angles, SCAN_RANGE, discs=people)
     hit = np.isfinite(ranges)
     points = np.column_stack([x + ranges[hit] * np.cos(angles[hit]),
