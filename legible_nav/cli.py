@@ -70,6 +70,11 @@ def run_episode_command(args: argparse.Namespace) -> int:
         r, h = metrics['robot'], metrics['human']
         print(f"{metrics['scenario']}: {args.method} vs {args.human} human, seed {args.seed}")
         print(f"  MinDist {metrics['min_dist']:.3f} m")
+        if metrics['min_clearance'] is not None:
+            print(f"  clearance to walls and obstacles {metrics['min_clearance']:.3f} m")
+        reached = (f"reached in {metrics['time_to_goal']:.1f} s" if metrics['success']
+                   else 'not reached')
+        print(f'  goal {reached}')
         for name, m in (('robot', r), ('human', h)):
             print(f"  {name:5s}  PI {m['pi']:.2f} rad  D2G {m['d2g']:.2f} m  "
                   f"ACC {m['acc']:.1f}  path {m['path_length']:.2f} m  "

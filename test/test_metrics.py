@@ -7,6 +7,8 @@ simulator, and every expected value is worked out by hand in the test.
 
 import math
 
+from legible_nav.core.datatypes import Wall
+from legible_nav.core.obstacles import StaticObstacles
 from legible_nav.evaluation import metrics
 import numpy as np
 import pytest
@@ -114,3 +116,22 @@ def test_min_dist_takes_the_closest_of_several_humans():
 
 def test_min_dist_without_humans_is_infinite():
     assert metrics.min_dist(straight_line(), np.zeros((0, T + 1, 4))) == math.inf
+
+
+def test_min_clearance_is_to_the_nearest_wall_or_obstacle_surface():
+    robot = straight_line()                                     # (0, 0) -> (5, 0)
+    wall = Wall((-1.0, 1.0), (6.0, 1.0), (0.0, 0.0))            # the line y = 1
+    assert metrics.min_clearance(robot, (wall,)) == pytest.approx(1.0)
+    pillar = StaticObstacles(points=np.array([[2.5, -0.8, 0.3]]))
+    assert metrics.min_clearance(robot, (wall,), pillar) == pytest.approx(0.5)
+    table = StaticObstacles(polygons=(np.array([[6.0, -1.0], [7.0, -1.0], [7.0, 1.0],
+                                                [6.0, 1.0]]),))
+    assert metrics.min_clearance(robot, (), table) == pytest.approx(1.0)   # from (5, 0)
+
+
+def test_min_clearance_is_negative_beyond_a_wall_and_none_without_any():
+    robot = straight_line()
+    wall = Wall((3.0, -2.0), (3.0, 2.0), (0.0, 0.0))            # x = 3, crossed by 2 m
+    assert metrics.min_clearance(robot, (wall,)) == pytest.approx(-2.0)
+    assert metrics.min_clearance(robot) is None
+    assert metrics.min_clearance(robot, (), StaticObstacles()) is None

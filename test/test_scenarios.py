@@ -15,6 +15,7 @@ import pytest
 
 
 REFERENCE_CSV = Path(__file__).resolve().parent / 'data' / 'headon_robot_states.csv'
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / 'config' / 'scenarios'
 
 
 def test_head_on_set_matches_the_reference_csv():
@@ -78,6 +79,72 @@ peripheral:
 def test_bad_scenarios_are_refused_with_the_reason(data, message):
     with pytest.raises(ValueError, match=message):
         scenario_from_dict(data)
+
+
+def test_obstacles_route_and_goal_tolerance_round_trip(tmp_path):
+    text = """
+duration: 9.0
+goal_tolerance: 0.3
+robot: {start: [0, 0, 0, 0], goal: [8, 2]}
+humans:
+  - {start: [8, 0, 3.14159, 0], goal: [0, 0]}
+obstacles:
+  - {polygon: [[3, -1], [5, -1], [5, 1], [3, 1]]}
+  - {circle: {center: [6, 3], radius: 0.4}}
+  - {polygon: [[1, 2], [1, 5]]}
+route: [[0, 0], [2, -2], [6, -2], [8, 2]]
+"""
+    path = tmp_path / 'block.yaml'
+    path.write_text(text)
+    scenario = load_scenario_file(path)
+    assert scenario.goal_tolerance == 0.3
+    assert scenario.polygons == (((3.0, -1.0), (5.0, -1.0), (5.0, 1.0), (3.0, 1.0)),
+                                 ((1.0, 2.0), (1.0, 5.0)))
+    assert scenario.circles == ((6.0, 3.0, 0.4),)
+    assert scenario.route == ((0.0, 0.0), (2.0, -2.0), (6.0, -2.0), (8.0, 2.0))
+    assert np.array_equal(scenario.obstacle_points(), [[6.0, 3.0, 0.4]])
+    assert [p.shape for p in scenario.obstacle_polygons()] == [(4, 2), (2, 2)]
+    again = scenario_from_dict(scenario.to_dict())
+    assert (again.polygons, again.circles, again.route, again.goal_tolerance) == \
+        (scenario.polygons, scenario.circles, scenario.route, scenario.goal_tolerance)
+
+
+def test_shipped_scenario_files_load():
+    for path in sorted(SCENARIO_DIR.glob('*.yaml')):
+        scenario = load_scenario_file(path)
+        assert scenario.name == path.stem
+
+
+BASE = {'robot': {'start': [0, 0, 0, 0], 'goal': [4, 0]},
+        'humans': [{'start': [4, 1, 0, 0], 'goal': [0, 1]}]}
+
+
+@pytest.mark.parametrize('extra,message', [
+    ({'obstacles': {'polygon': [[0, 0], [1, 0]]}}, 'obstacles must be a list'),
+    ({'obstacles': [{'box': [[0, 0], [1, 0]]}]}, 'obstacles\\[0\\] must be'),
+    ({'obstacles': [{'polygon': [[0, 0]]}]}, 'obstacles\\[0\\].polygon needs at least two'),
+    ({'obstacles': [{'polygon': [[0, 0], [1, 0]]}, {'polygon': [[0, 0], [1, 'x']]}]},
+     'obstacles\\[1\\].polygon\\[1\\] must be \\[x, y\\]'),
+    ({'obstacles': [{'polygon': [[0, 0], 5]}]}, 'obstacles\\[0\\].polygon\\[1\\] must be'),
+    ({'obstacles': [{'circle': {'center': [1, 1], 'radius': 'big'}}]},
+     'obstacles\\[0\\].circle: could not convert'),
+    ({'obstacles': [{'polygon': [[0, 0], [1, 0, 2]]}]},
+     'obstacles\\[0\\].polygon\\[1\\] must be \\[x, y\\]'),
+    ({'obstacles': [{'circle': {'center': [1, 1]}}]},
+     'obstacles\\[0\\].circle needs center and radius'),
+    ({'obstacles': [{'circle': {'center': [1, 1], 'radius': 0}}]},
+     'obstacles\\[0\\].circle.radius must be > 0'),
+    ({'obstacles': [{'circle': {'center': [1, 'nan'], 'radius': 1}}]},
+     'obstacles\\[0\\].circle.center'),
+    ({'route': [[0, 0], [2, 1, 5], [4, 0]]}, 'route\\[1\\] must be \\[x, y\\]'),
+    ({'route': [[0, 0], [2, 1]]}, 'last point of route'),
+    ({'route': 5}, 'route must be a list'),
+    ({'route': [1, 2]}, 'route\\[0\\] must be \\[x, y\\]'),
+    ({'goal_tolerance': -0.1}, 'goal_tolerance must be >= 0'),
+])
+def test_bad_obstacles_and_routes_are_refused_naming_the_key(extra, message):
+    with pytest.raises(ValueError, match=message):
+        scenario_from_dict({**BASE, **extra})
 
 
 def test_missing_or_invalid_file_is_a_clear_error(tmp_path):

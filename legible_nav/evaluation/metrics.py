@@ -12,8 +12,9 @@ import math
 from typing import Any, Sequence
 
 from legible_nav.core import dynamics
-from legible_nav.core.datatypes import Observation
+from legible_nav.core.datatypes import Observation, Wall
 from legible_nav.core.inconvenience import convenience, goal_vector
+from legible_nav.core.obstacles import StaticObstacles
 from legible_nav.core.params import AgentCost, method_preset
 from legible_nav.core.planner import Planner
 from legible_nav.core.scp import goal_heading_near
@@ -87,6 +88,27 @@ def time_to_goal(states: np.ndarray, goal: np.ndarray, dt: float,
     d = np.hypot(*(states[:, :2] - np.asarray(goal, float)[:2]).T)
     idx = np.flatnonzero(d <= tolerance)
     return float(idx[0] * dt) if idx.size else None
+
+
+def goal_reached_tolerance(goal_tolerance: float) -> float:
+    """Return the distance (m) that counts as at the goal: the scenario's, else GOAL_REACHED."""
+    return goal_tolerance if goal_tolerance > 0 else GOAL_REACHED
+
+
+def min_clearance(states: np.ndarray, walls: Sequence[Wall] = (),
+                  obstacles: StaticObstacles | None = None) -> float | None:
+    """
+    Return the smallest distance (m) from the agent's centre to a wall or obstacle surface.
+
+    Over every state: to each wall's line on its free side (negative beyond it) and to the
+    obstacles' surfaces (``StaticObstacles.distance``, negative inside a polygon); None when
+    there is neither.
+    """
+    positions = np.asarray(states, float)[:, :2]
+    found = [float(np.min(positions @ n - b)) for n, b in (w.halfplane() for w in walls)]
+    if obstacles is not None and len(obstacles):
+        found.append(float(np.min(obstacles.distance(positions))))
+    return min(found) if found else None
 
 
 def min_time_to_collision(robot: np.ndarray, humans: np.ndarray | list[np.ndarray],
@@ -197,12 +219,19 @@ def episode_metrics(result) -> dict[str, Any]:
     if human_incon is not None and abs(human_incon) > 1e-9:
         equity = robot['inconvenience'] / human_incon
     fallbacks = sum(1 for m in result.modes if m != 'planning')
+    scenario = result.scenario
+    reached = time_to_goal(result.robot_states, result.robot_goal, result.dt,
+                           goal_reached_tolerance(scenario.goal_tolerance))
+    obstacles = StaticObstacles(scenario.obstacle_points(), scenario.obstacle_polygons())
     return {
         'scenario': result.scenario.name, 'method': result.method,
         'human_model': ','.join(sorted(set(result.human_models))), 'seed': result.seed,
         'steps': int(len(result.robot_states) - 1),
         'min_dist': min_dist(result.robot_states, result.human_states),
         'min_ttc': min_time_to_collision(result.robot_states, result.human_states),
+        # the robot at its goal within the scenario's goal_tolerance (GOAL_REACHED if 0)
+        'success': reached is not None, 'time_to_goal': reached,
+        'min_clearance': min_clearance(result.robot_states, scenario.walls, obstacles),
         'equity_ratio': equity,
         'robot': robot,
         'human': humans[0] if humans else None,

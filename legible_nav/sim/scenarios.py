@@ -128,7 +128,10 @@ def head_on(index: int) -> Scenario:
 
 
 def _pair(value: Any, what: str) -> tuple[float, float]:
-    v = [float(x) for x in value]
+    try:
+        v = [float(x) for x in value]
+    except (TypeError, ValueError):
+        raise ValueError(f'{what} must be [x, y], got {value!r}') from None
     if len(v) != 2 or not all(math.isfinite(x) for x in v):
         raise ValueError(f'{what} must be [x, y], got {value}')
     return (v[0], v[1])
@@ -172,7 +175,10 @@ def scenario_from_dict(data: dict[str, Any], name: str = 'scenario') -> Scenario
         except (KeyError, TypeError) as err:
             raise ValueError(f'peripheral[{i}] needs start: {err}') from None
     polygons, circles = _obstacles(data.get('obstacles') or [])
-    route = tuple(_pair(p, f'route[{i}]') for i, p in enumerate(data.get('route') or []))
+    route_raw = data.get('route') or []
+    if not isinstance(route_raw, list):
+        raise ValueError(f'route must be a list of [x, y], got {route_raw!r}')
+    route = tuple(_pair(p, f'route[{i}]') for i, p in enumerate(route_raw))
     if route and math.hypot(route[-1][0] - robot.goal[0], route[-1][1] - robot.goal[1]) > 1e-6:
         raise ValueError(f'the last point of route, {list(route[-1])}, must be the robot goal '
                          f'{list(robot.goal[:2])}')
@@ -208,6 +214,8 @@ def _obstacles(entries: Any) -> tuple[tuple, tuple]:
             radius = float(circle['radius'])
         except (KeyError, TypeError) as err:
             raise ValueError(f'{what}.circle needs center and radius: {err}') from None
+        except ValueError as err:       # a radius that is not a number (or a bad center)
+            raise ValueError(f'{what}.circle: {err}') from None
         if not (math.isfinite(radius) and radius > 0):
             raise ValueError(f'{what}.circle.radius must be > 0 m, got {circle["radius"]}')
         circles.append((center[0], center[1], radius))
