@@ -90,8 +90,10 @@ class World:
         self.human_controls_log: list[np.ndarray] = []
         self.obstacle_points = scenario.obstacle_points()
         self.obstacle_polygons = scenario.obstacle_polygons()
-        # the route's progress lives here, once per episode, next to the states it follows
-        self.route = (RouteFollower(scenario.route, final_heading=self.robot_goal[2])
+        # the route's progress lives here, once per episode, next to the states it follows;
+        # it ends at the robot goal even where that was changed (the simulator's robot_goal)
+        self.route = (RouteFollower(np.vstack([scenario.route, self.robot_goal[:2]]),
+                                    final_heading=self.robot_goal[2])
                       if scenario.route else None)
         self.route_lookahead = ROUTE_LOOKAHEAD
         # arrived[0]: the robot, arrived[1 + i]: human i; once arrived, always arrived
