@@ -20,9 +20,6 @@ def test_distance_to_a_polygon_is_to_its_nearest_edge_or_corner_and_negative_ins
     assert np.allclose(d, [1.0, math.sqrt(2.0), -1.0])
 
 
-@pytest.mark.xfail(strict=True, reason='inside a polygon every edge is signed negative and the '
-                   'smallest (the farthest edge) wins: distance and the row take the far side '
-                   '(reported to the lead)')
 def test_inside_a_polygon_the_nearest_edge_gives_the_distance_and_the_row():
     square = StaticObstacles(polygons=(SQUARE,))
     inside = np.array([[1.0, 1.9]])                    # 0.1 m below the top edge y = 2
@@ -40,9 +37,6 @@ def test_distance_to_a_circle_is_from_its_surface_and_to_a_thin_wall_from_the_se
     assert np.all(np.isinf(StaticObstacles().distance(np.zeros((2, 2)))))
 
 
-@pytest.mark.xfail(strict=True, reason='candidates takes the NEAREST_POINTS nearest point '
-                   'centres, not surfaces: a big circle behind eight small points is missed '
-                   '(reported to the lead)')
 def test_distance_finds_a_big_circle_behind_many_small_points():
     # eight laser returns 3 m away, a 2.5 m pillar whose centre is 3.5 m away (surface 1 m)
     angles = np.linspace(2.0, 4.0, 8)

@@ -19,13 +19,24 @@ def test_position_beside_the_route_projects_on_its_nearest_point():
     route = RouteFollower(L_ROUTE)
     assert route.length == 15.0
     assert route.project(np.array([4.0, 0.7])) == pytest.approx(4.0)
+    assert route.project(np.array([8.0, 0.3])) == pytest.approx(8.0)
     # past the corner, on the outside: the nearest point is the corner's leg along +y
     assert route.project(np.array([10.6, 2.0])) == pytest.approx(12.0)
+
+
+def test_the_first_projection_searches_the_whole_route_later_ones_a_window_ahead():
+    # a route taken up midway (a new plan) projects anywhere; then no jump beyond 5 m ahead
+    route = RouteFollower(L_ROUTE)
+    assert route.project(np.array([10.6, 2.0])) == pytest.approx(12.0)
+    route = RouteFollower(L_ROUTE)
+    route.project(np.array([4.0, 0.0]))
+    assert route.project(np.array([10.6, 2.0])) == pytest.approx(9.0)
 
 
 def test_goal_is_the_route_point_a_lookahead_ahead_round_a_corner():
     route = RouteFollower(L_ROUTE)
     assert np.allclose(route.goal(np.array([2.0, 0.3]), 3.0), [5.0, 0.0])
+    assert np.allclose(route.goal(np.array([5.5, 0.1]), 3.0), [8.5, 0.0])
     # 8.5 m along plus 3 m: 1.5 m up the second leg
     assert np.allclose(route.goal(np.array([8.5, -0.2]), 3.0), [10.0, 1.5])
 
@@ -47,9 +58,6 @@ def test_progress_never_goes_back():
     assert np.allclose(route.goal(np.array([5.2, 0.0]), 3.0), [9.0, 0.0])
 
 
-@pytest.mark.xfail(strict=True, reason='RouteFollower.project drops a whole segment whose '
-                   'nearest point is more than the backtrack behind the progress, so the '
-                   "next segment's start wins (reported to the lead)")
 def test_pushed_back_beyond_the_backtrack_the_progress_stays_on_its_segment():
     route = RouteFollower(L_ROUTE)
     route.project(np.array([6.0, 0.0]))
@@ -70,8 +78,6 @@ def test_a_hairpin_is_followed_in_order_on_the_way_back():
     assert route.project(np.array([4.0, 0.3])) == pytest.approx(17.0)
 
 
-@pytest.mark.xfail(strict=True, reason='RouteFollower.project searches the whole route ahead '
-                   'of the progress, so a later pass near the robot wins (reported to the lead)')
 def test_a_route_crossing_itself_keeps_to_the_first_pass_at_the_crossing():
     # out along +x through (5, 0), round a loop, and back down through (5, 0) along x = 5
     route = RouteFollower([[0.0, 0.0], [10.0, 0.0], [10.0, 5.0], [5.0, 5.0], [5.0, -5.0]])

@@ -422,7 +422,7 @@ class SimulatorNode(Node):
     def _step(self) -> None:
         world = self.world
         v_cmd, omega_cmd = self.cmd
-        robot_u = world.velocity_command_control(v_cmd, omega_cmd, world.robot[3])
+        robot_u = world.robot_control(v_cmd, omega_cmd)
         humans = self.pending_humans.copy()
         for i in self.teleop:
             hv, hw = self.teleop_cmd.get(i, (world.human[i, 3], 0.0))
