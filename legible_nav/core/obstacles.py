@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -33,7 +34,7 @@ MAX_RADIUS_GROUPS = 8
 # An unused row: 0 . p >= -OSQP's infinity.
 INACTIVE_BOUND = -1e30
 # m: a linearisation that moved less than this (every step, each coordinate) keeps its rows
-REUSE_ROWS = 0.01
+REUSE_ROWS = 0.05
 
 
 def _as_points(points: np.ndarray | Sequence | None) -> np.ndarray:
@@ -94,20 +95,6 @@ def _nearest_on_segments(positions: np.ndarray, edges: np.ndarray
     return nearest, np.sqrt(np.einsum('tsk,tsk->ts', offset, offset))
 
 
-def _segments_cross(p: np.ndarray, q: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Tell for each path segment p_t -> q_t (T, 2) whether it crosses any edge (S, 2, 2)."""
-    a, b = edges[None, :, 0], edges[None, :, 1]
-    p, q = p[:, None], q[:, None]
-
-    def side(o, u, v):
-        return (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) \
-            - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
-
-    d1, d2 = side(a, b, p), side(a, b, q)
-    d3, d4 = side(p, q, a), side(p, q, b)
-    return ((d1 * d2 <= 0) & (d3 * d4 <= 0) & ~((d1 == 0) & (d2 == 0))).any(axis=1)
-
-
 @dataclass(frozen=True)
 class Candidates:
     """Surface points near positions: where (T, C, 2), outward normals, signed distances."""
@@ -115,6 +102,17 @@ class Candidates:
     surface: np.ndarray       # (T, C, 2)
     normal: np.ndarray        # (T, C, 2) unit, from the surface towards the position
     distance: np.ndarray      # (T, C) from the position to the surface (< 0: inside)
+
+
+class _Near(NamedTuple):
+    """Candidates as (T, C) arrays: surface x, y, normal x, y, signed distance; point ids."""
+
+    sx: np.ndarray
+    sy: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
+    dist: np.ndarray
+    idx: np.ndarray           # (T, k) the points among the candidates (the first k columns)
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,6 +130,13 @@ class StaticObstacles:
                            else np.zeros((0, 2, 2)))
         object.__setattr__(self, '_edge_slices', _slices([len(e) for e in edges]))
         object.__setattr__(self, '_groups', _radius_groups(self.points))
+        object.__setattr__(self, '_px', self.points[:, 0].copy())
+        object.__setattr__(self, '_py', self.points[:, 1].copy())
+        object.__setattr__(self, '_pr', self.points[:, 2].copy())
+        a, d = self.edges[:, 0], self.edges[:, 1] - self.edges[:, 0]
+        object.__setattr__(self, '_edge_data', (
+            a[:, 0].copy(), a[:, 1].copy(), d[:, 0].copy(), d[:, 1].copy(),
+            1.0 / np.maximum(np.einsum('sk,sk->s', d, d), 1e-18)))
 
     def __len__(self) -> int:
         """Count the points and polygons."""
@@ -170,50 +175,55 @@ class StaticObstacles:
             found.append(members[np.asarray(idx).reshape(len(positions), k)])
         return found[0] if len(found) == 1 else np.concatenate(found, axis=1)
 
-    def candidates(self, positions: np.ndarray, nearest: np.ndarray | None = None
-                   ) -> Candidates:
-        """
-        Return the nearest surface points to each of positions (T, 2): points and edges.
-
-        nearest: the indices ``_nearest_points(positions)`` when already known.
-        """
-        positions = np.asarray(positions, float).reshape(-1, 2)
-        parts = []
-        if self._groups:
-            idx = self._nearest_points(positions) if nearest is None else nearest
-            centre = self.points[idx, :2]
-            offset = positions[:, None] - centre
-            dist = np.sqrt(np.einsum('tck,tck->tc', offset, offset))
-            normal = _unit(offset, dist)
-            radius = self.points[idx, 2]
-            parts.append((centre + radius[..., None] * normal, normal, dist - radius))
-        if len(self.edges):
-            nearest_xy, dist = _nearest_on_segments(positions, self.edges)
-            normal = _unit(positions[:, None] - nearest_xy, dist)
-            sign = np.ones_like(dist)
-            signed = dist.copy()
-            for polygon, cut in zip(self.polygons, self._edge_slices):
+    def _near(self, positions: np.ndarray) -> _Near:
+        """Return the candidate surface points of positions (T, 2): points, then edges."""
+        n_steps = len(positions)
+        px, py = positions[:, 0:1], positions[:, 1:2]
+        idx = self._nearest_points(positions) if self._groups else np.zeros((n_steps, 0), int)
+        n_points, n_edges = idx.shape[1], len(self.edges)
+        out = np.empty((5, n_steps, n_points + n_edges))
+        sx, sy, nx, ny, dist = out
+        if n_points:
+            cx, cy, radius = self._px[idx], self._py[idx], self._pr[idx]
+            ox, oy = px - cx, py - cy
+            d = np.sqrt(ox * ox + oy * oy)
+            _unit_into(ox, oy, d, nx[:, :n_points], ny[:, :n_points])
+            sx[:, :n_points] = cx + radius * nx[:, :n_points]
+            sy[:, :n_points] = cy + radius * ny[:, :n_points]
+            dist[:, :n_points] = d - radius
+        if n_edges:
+            ax, ay, dx, dy, inv_length2 = self._edge_data
+            along = np.clip(((px - ax) * dx + (py - ay) * dy) * inv_length2, 0.0, 1.0)
+            qx, qy = ax + along * dx, ay + along * dy
+            ox, oy = px - qx, py - qy
+            d = np.sqrt(ox * ox + oy * oy)
+            cut = slice(n_points, None)
+            sx[:, cut], sy[:, cut] = qx, qy
+            _unit_into(ox, oy, d, nx[:, cut], ny[:, cut])
+            dist[:, cut] = d
+            for polygon, edges in zip(self.polygons, self._edge_slices):
                 inside = inside_polygon(polygon, positions)
                 if inside.any():
                     # inside, the way out is through the nearest edge, outward; the
                     # polygon's other edges are no nearer surface
-                    own = dist[inside, cut]
-                    nearest_edge = own == own.min(axis=1, keepdims=True)
-                    signed[inside, cut] = np.where(nearest_edge, -own, np.inf)
-                    sign[inside, cut] = -1.0
-            parts.append((nearest_xy, normal * sign[..., None], signed))
-        if not parts:
-            empty = np.zeros((len(positions), 0))
-            return Candidates(np.zeros((len(positions), 0, 2)), np.zeros((len(positions), 0, 2)),
-                              empty)
-        if len(parts) == 1:
-            return Candidates(*parts[0])
-        return Candidates(*(np.concatenate(arrays, axis=1) for arrays in zip(*parts)))
+                    own = slice(n_points + edges.start, n_points + edges.stop)
+                    block = dist[inside, own]
+                    nearest_edge = block == block.min(axis=1, keepdims=True)
+                    dist[inside, own] = np.where(nearest_edge, -block, np.inf)
+                    nx[inside, own] *= -1.0
+                    ny[inside, own] *= -1.0
+        return _Near(sx, sy, nx, ny, dist, idx)
+
+    def candidates(self, positions: np.ndarray) -> Candidates:
+        """Return the nearest surface points to each of positions (T, 2): points and edges."""
+        near = self._near(np.asarray(positions, float).reshape(-1, 2))
+        return Candidates(np.stack([near.sx, near.sy], -1), np.stack([near.nx, near.ny], -1),
+                          near.dist)
 
     def distance(self, positions: np.ndarray) -> np.ndarray:
         """Return (T,) distances from positions (T, 2) to the nearest surface (< 0 inside)."""
         positions = np.asarray(positions, float).reshape(-1, 2)
-        found = self.candidates(positions).distance
+        found = self._near(positions).dist
         return found.min(axis=1) if found.shape[1] else np.full(len(positions), np.inf)
 
     def crossed(self, start: np.ndarray, end: np.ndarray, nearest: np.ndarray | None = None
@@ -226,18 +236,25 @@ class StaticObstacles:
         start = np.asarray(start, float).reshape(-1, 2)
         end = np.asarray(end, float).reshape(-1, 2)
         hit = np.zeros(len(start), bool)
+        sx, sy = start[:, 0:1], start[:, 1:2]
+        dx, dy = end[:, 0:1] - sx, end[:, 1:2] - sy
         if self._groups:
             idx = self._nearest_points(end) if nearest is None else nearest
-            a, d = start[:, None], (end - start)[:, None]
-            centre = self.points[idx, :2]
-            length2 = np.maximum(np.einsum('tck,tck->tc', d, d), 1e-18)
-            along = np.clip(np.einsum('tck,tck->tc', centre - a, d) / length2, 0.0, 1.0)
-            gap = a + along[..., None] * d - centre
-            gap2 = np.einsum('tck,tck->tc', gap, gap)
-            reach = self.points[idx, 2] + CROSSING_GAP
-            hit |= (gap2 < reach * reach).any(axis=1)
+            cx, cy = self._px[idx] - sx, self._py[idx] - sy
+            along = np.clip((cx * dx + cy * dy) / np.maximum(dx * dx + dy * dy, 1e-18),
+                            0.0, 1.0)
+            gx, gy = along * dx - cx, along * dy - cy
+            reach = self._pr[idx] + CROSSING_GAP
+            hit |= (gx * gx + gy * gy < reach * reach).any(axis=1)
         if len(self.edges):
-            hit |= _segments_cross(start, end, self.edges)
+            ax, ay, ex, ey, _ = self._edge_data
+            # the path's ends on either side of the edge's line, and the edge's ends on
+            # either side of the path's (touching counts; a path along the line does not)
+            d1 = ex * (sy - ay) - ey * (sx - ax)
+            d2 = ex * (sy + dy - ay) - ey * (sx + dx - ax)
+            d3 = dx * (ay - sy) - dy * (ax - sx)
+            d4 = dx * (ay + ey - sy) - dy * (ax + ex - sx)
+            hit |= ((d1 * d2 <= 0) & (d3 * d4 <= 0) & ~((d1 == 0) & (d2 == 0))).any(axis=1)
         return hit
 
     def halfplanes(self, positions: np.ndarray, start: np.ndarray, clearance: float,
@@ -255,34 +272,40 @@ class StaticObstacles:
         rows[..., 2] = INACTIVE_BOUND
         if not len(self) or n_rows == 0:
             return rows
-        nearest = self._nearest_points(positions) if self._groups else None
+        near = self._near(positions)
         before = np.vstack([np.asarray(start, float)[None, :2], positions[:-1]])
-        crossing = np.flatnonzero(self.crossed(before, positions, nearest))
-        if len(crossing):
-            # from the first step whose path crosses an obstacle on, the rows are those of
-            # the last step before it: on the side the agent is on
-            first = int(crossing[0])
-            positions = positions.copy()
-            positions[first:] = before[first]
-            nearest = None
-        found = self.candidates(positions, nearest)
-        normal, surface = found.normal, found.surface
-        bound = np.einsum('tck,tck->tc', normal, surface)
+        # a path segment can only cross an obstacle nearer to its end than its length
+        step = np.hypot(*(positions - before).T)
+        if np.any(near.dist.min(axis=1) <= step + CROSSING_GAP):
+            crossing = np.flatnonzero(self.crossed(before, positions, near.idx))
+            if len(crossing):
+                # from the first step whose path crosses an obstacle on, the rows are
+                # those of the last step before it: on the side the agent is on
+                first = int(crossing[0])
+                positions = positions.copy()
+                positions[first:] = before[first]
+                near = self._near(positions)
+        dist = np.where(near.dist <= reach, near.dist, np.inf)
+        if not np.isfinite(dist).any():
+            return rows
+        nx, ny = near.nx, near.ny
+        bound = nx * near.sx + ny * near.sy
         # covers[t, i, j]: candidate j lies behind candidate i's plane, so i's row keeps the
         # clearance from j too (exact for points; for an edge, its nearest point, re-chosen
         # at every SCP iteration)
-        covers = np.einsum('tik,tjk->tij', normal, surface) <= bound[:, :, None] + 1e-9
-        dist = np.where(found.distance <= reach, found.distance, np.inf)
+        covers = nx[:, :, None] * near.sx[:, None, :] + ny[:, :, None] * near.sy[:, None, :] \
+            <= bound[:, :, None] + 1e-9
         steps = np.arange(n_steps)
         for k in range(n_rows):
             pick = np.argmin(dist, axis=1)
-            active = np.isfinite(dist[steps, pick])
+            active = dist[steps, pick] < np.inf
             if not active.any():
                 break
-            on = steps[active]
-            rows[k, on, :2] = normal[on, pick[active]]
-            rows[k, on, 2] = bound[on, pick[active]] + clearance
-            dist[covers[steps, pick] & active[:, None]] = np.inf
+            on, chosen = steps[active], pick[active]
+            rows[k, on, 0] = nx[on, chosen]
+            rows[k, on, 1] = ny[on, chosen]
+            rows[k, on, 2] = bound[on, chosen] + clearance
+            dist[on] = np.where(covers[on, chosen], np.inf, dist[on])
         return rows
 
     def ray_cast(self, origin: np.ndarray, angles: np.ndarray, max_range: float,
@@ -399,12 +422,15 @@ def _radius_groups(points: np.ndarray) -> list[tuple[np.ndarray, cKDTree]]:
     return [(m, cKDTree(points[m, :2])) for m in members]
 
 
-def _unit(offset: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """Return offset / length, with (1, 0) where the length is zero."""
-    safe = np.where(length > 1e-12, length, 1.0)
-    unit = offset / safe[..., None]
-    unit[length <= 1e-12] = (1.0, 0.0)
-    return unit
+def _unit_into(ox: np.ndarray, oy: np.ndarray, length: np.ndarray, nx: np.ndarray,
+               ny: np.ndarray) -> None:
+    """Write (ox, oy) / length into nx, ny; (1, 0) where the length is zero."""
+    inverse = 1.0 / np.maximum(length, 1e-12)
+    np.multiply(ox, inverse, out=nx)
+    np.multiply(oy, inverse, out=ny)
+    zero = length <= 1e-12
+    if zero.any():
+        nx[zero], ny[zero] = 1.0, 0.0
 
 
 NO_OBSTACLES = StaticObstacles()
