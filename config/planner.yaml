@@ -29,7 +29,19 @@
                                 # the robot proceeds carefully this long again
     hold_growth: 0.2            # m/s: a held obstacle's radius grows by this
     careful_speed: 0.5          # m/s: highest speed while proceeding carefully
-    walls_file: ''              # scenario YAML whose walls the planner avoids ('' = none)
+    walls_file: ''              # scenario YAML whose walls and obstacles the planner avoids
+    # What is in the way besides people (no TF: frames are checked, not transformed).
+    # scan (sensor_msgs/LaserScan): in robot_frame, or in scan_frame at scan_pose on the robot.
+    scan_frame: ''              # the laser's frame; '' = scans in robot_frame only
+    scan_pose: [0.0, 0.0, 0.0]  # [x (m), y (m), yaw (rad)] of scan_frame in robot_frame
+    scan_timeout: 0.5           # s: a scan that arrived longer ago is not used
+    human_filter_radius: 0.6    # m: scan and costmap points this near a tracked person are
+                                # the person (left to its model); 0 = none
+    # costmap (nav_msgs/OccupancyGrid in frame_id, e.g. Nav2's local costmap in odom):
+    occupied_threshold: 100     # cells >= this are obstacles (100: Nav2 lethal, map occupied);
+                                # unknown (-1) is free
+    # plan (nav_msgs/Path in frame_id, as Nav2's planner server publishes): a route to follow.
+    route_lookahead: 3.0        # m: each step's goal is this far ahead on the route
     # A real-time deadline per planning step (ms), so that a robot gets a command in time
     # (the paper's presets, as the `episode` and `experiment` commands run them, have none).
     # Lockstep runs set 0.0 = none, since a deadline makes the result depend on the CPU.

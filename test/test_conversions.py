@@ -222,3 +222,67 @@ def test_an_episode_through_the_messages_equals_the_in_process_episode_bit_for_b
     wired = run_episode(scenario, MessagePolicy(), 'ibr', seed=3)
     assert np.array_equal(plain.robot_states, wired.robot_states)
     assert np.array_equal(plain.human_states, wired.human_states)
+
+
+def _path(points, orientation=None):
+    from nav_msgs.msg import Path
+    msg = Path()
+    msg.header.frame_id = 'odom'
+    for x, y in points:
+        pose = conv.goal_to_pose([x, y, 0.7], STAMP, 'odom')
+        if orientation is not None:
+            pose.pose.orientation = orientation
+        msg.poses.append(pose)
+    return msg
+
+
+def test_a_route_takes_the_positions_and_the_last_heading_or_else_its_last_direction():
+    points, heading = conv.route_from_path(_path([(0.0, 0.0), (1.0, 0.0), (1.0, 2.0)]), 'odom')
+    np.testing.assert_array_equal(points, [[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
+    assert heading == pytest.approx(0.7)
+    zero = Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)         # a planner's unset orientation
+    _, heading = conv.route_from_path(_path([(0.0, 0.0), (1.0, 0.0), (1.0, 2.0)], zero),
+                                      'odom')
+    assert heading == pytest.approx(math.pi / 2)
+    assert conv.route_from_path(_path([(3.0, 4.0)], zero), 'odom')[1] is None
+    assert conv.route_from_path(_path([]), 'odom')[0].shape == (0, 2)
+    with pytest.raises(conv.InvalidMessage, match=r"plan is in frame 'odom', expected 'map'"):
+        conv.route_from_path(_path([(0.0, 0.0)]), 'map')
+    with pytest.raises(conv.InvalidMessage, match='plan pose 1 of 2 is not finite'):
+        conv.route_from_path(_path([(0.0, 0.0), (math.nan, 0.0)]), 'odom')
+
+
+def test_a_scan_frame_is_the_robot_frame_or_the_named_scan_frame_at_its_pose():
+    assert conv.scan_pose_on_robot('/base_link', 'base_link', '', (1.0, 2.0, 3.0)) == \
+        (0.0, 0.0, 0.0)
+    assert conv.scan_pose_on_robot('laser', 'base_link', 'laser', (1.0, 2.0, 3.0)) == \
+        (1.0, 2.0, 3.0)
+    with pytest.raises(conv.InvalidMessage, match=r"scan is in frame 'laser', expected "
+                       r"'base_link' \(parameter robot_frame; set scan_frame and scan_pose"):
+        conv.scan_pose_on_robot('laser', 'base_link', '', (0.0, 0.0, 0.0))
+
+
+def test_scan_and_grid_geometry_is_checked():
+    from nav_msgs.msg import OccupancyGrid
+    from sensor_msgs.msg import LaserScan
+
+    scan = LaserScan(angle_min=-1.0, angle_increment=0.5, range_min=0.1, range_max=5.0)
+    scan.ranges = [1.0, math.nan, math.inf]
+    data = conv.scan_data(scan)
+    assert data.ranges.dtype == np.float32 and np.isnan(data.ranges[1])
+    scan.angle_increment = math.nan
+    with pytest.raises(conv.InvalidMessage, match='scan geometry is not finite'):
+        conv.scan_data(scan)
+    grid = OccupancyGrid()
+    grid.header.frame_id = 'odom'
+    grid.info.width, grid.info.height, grid.info.resolution = 3, 2, 0.1
+    grid.info.origin.orientation.w = 1.0
+    grid.data = [0, 100, -1, 0, 0, 50]
+    cells = conv.grid_data(grid, 'odom').cells
+    np.testing.assert_array_equal(cells, [[0, 100, -1], [0, 0, 50]])
+    grid.info.width = 4
+    with pytest.raises(conv.InvalidMessage, match=r'costmap has 6 cells, not width x height'):
+        conv.grid_data(grid, 'odom')
+    grid.info.width, grid.info.resolution = 3, 0.0
+    with pytest.raises(conv.InvalidMessage, match='costmap resolution 0.0 m is not > 0'):
+        conv.grid_data(grid, 'odom')

@@ -6,12 +6,17 @@ m/s). Poses live in a world frame (``odom`` by default, REP-105); an Odometry tw
 ``child_frame_id`` (the body), so its ``linear.x`` is the forward speed. A TwistStamped in the
 world frame is a world velocity; the forward speed is its projection on the heading.
 
+A LaserScan is in the robot's frame or in the scan frame the node names (its pose on the
+robot a parameter: no TF here); an OccupancyGrid and a route (nav_msgs/Path) are in the world
+frame. Only their numbers are taken here (``core.occupancy`` makes the obstacle points).
+
 Everything here is a pure function of message objects (no node, no graph), so it is tested
 without DDS. Invalid input raises ``InvalidMessage`` (a ValueError) with a reason.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import json
 import math
 from typing import Any, Sequence
@@ -21,8 +26,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, TwistStamped, Vector3
 from legible_nav.core import planar
 from legible_nav.nodes.tracks import PlanarVelocity
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 import numpy as np
+from sensor_msgs.msg import LaserScan
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -254,6 +260,33 @@ def path_to_xy_yaw(msg: Path) -> np.ndarray:
     return out
 
 
+def route_from_path(msg: Path, world_frame: str) -> tuple[np.ndarray, float | None]:
+    """
+    Return a route's points (R, 2) (R = 0 for an empty path) and its final heading.
+
+    Only the last pose's orientation is read (a global planner may leave the others unset);
+    when it is not a rotation either (a zero quaternion), the heading is that of the last
+    segment, or None for a route of one point.
+    """
+    check_frame(msg.header.frame_id, world_frame, 'plan')
+    if not msg.poses:
+        return np.zeros((0, 2)), None
+    points = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], float)
+    bad = np.flatnonzero(~np.all(np.isfinite(points), axis=1))
+    if len(bad):
+        raise InvalidMessage(f'plan pose {int(bad[0])} of {len(points)} is not finite: '
+                             f'{points[bad[0]].tolist()}')
+    if np.any(np.abs(points) > MAX_ABS_POSITION):
+        raise InvalidMessage(f'plan has a pose beyond {MAX_ABS_POSITION:g} m (absurd)')
+    try:
+        heading: float | None = quaternion_to_yaw(msg.poses[-1].pose.orientation)
+    except InvalidMessage:
+        steps = np.diff(points, axis=0)
+        steps = steps[np.any(steps != 0.0, axis=1)]
+        heading = float(math.atan2(steps[-1, 1], steps[-1, 0])) if len(steps) else None
+    return points, heading
+
+
 # ---------------------------------------------------------------- markers
 
 ROBOT_COLOR = (0.17, 0.63, 0.17)      # matplotlib tab:green, as in plotting.py
@@ -357,3 +390,72 @@ def diagnostic_array(stamp: Time, name: str, level: int, message: str,
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
     """Return the key/values of a DiagnosticStatus as a dict of strings."""
     return {kv.key: kv.value for kv in status.values}
+
+
+# ---------------------------------------------------------------- scans and grids
+
+@dataclass(frozen=True)
+class Scan:
+    """A LaserScan's readings and geometry, checked (the ranges as given, NaN and inf too)."""
+
+    ranges: np.ndarray       # (B,) m
+    angle_min: float         # rad, beam 0 in the scan's frame
+    angle_increment: float   # rad between beams
+    range_min: float         # m: readings outside [range_min, range_max] are no reading
+    range_max: float
+
+
+def scan_data(msg: LaserScan) -> Scan:
+    """Return a LaserScan's numbers; InvalidMessage when its geometry is not finite."""
+    geometry = {'angle_min': float(msg.angle_min), 'angle_increment': float(msg.angle_increment),
+                'range_min': float(msg.range_min), 'range_max': float(msg.range_max)}
+    bad = {k: v for k, v in geometry.items() if not math.isfinite(v)}
+    if bad:
+        raise InvalidMessage(f'scan geometry is not finite: {bad}')
+    if geometry['range_min'] < 0 or geometry['range_max'] < geometry['range_min']:
+        raise InvalidMessage(f"scan range [{geometry['range_min']:g}, "
+                             f"{geometry['range_max']:g}] m is not a range")
+    return Scan(np.asarray(msg.ranges, np.float32), **geometry)
+
+
+def scan_pose_on_robot(frame_id: str, robot_frame: str, scan_frame: str,
+                       scan_pose: Sequence[float]) -> tuple[float, float, float]:
+    """
+    Return the pose (x, y, yaw) on the robot of a scan's frame: robot_frame or scan_frame.
+
+    Without TF only these two are known: the robot's own frame (pose 0) and the scan frame
+    the node names, at the pose the parameter scan_pose gives; any other is refused.
+    """
+    frame = normalize_frame(frame_id)
+    if frame == normalize_frame(robot_frame):
+        return 0.0, 0.0, 0.0
+    if scan_frame and frame == normalize_frame(scan_frame):
+        return float(scan_pose[0]), float(scan_pose[1]), float(scan_pose[2])
+    named = f' or {scan_frame!r} (parameter scan_frame)' if scan_frame else \
+        ' (parameter robot_frame; set scan_frame and scan_pose for a scanner frame)'
+    raise InvalidMessage(f'scan is in frame {frame_id!r}, expected {robot_frame!r}{named}; '
+                         f'message rejected')
+
+
+@dataclass(frozen=True)
+class Grid:
+    """An OccupancyGrid's cells and geometry, checked."""
+
+    cells: np.ndarray                       # (height, width) int8, row 0 at the origin
+    resolution: float                       # m per cell
+    origin: tuple[float, float, float]      # pose (x, y, yaw) of cell (0, 0)'s corner
+
+
+def grid_data(msg: OccupancyGrid, world_frame: str) -> Grid:
+    """Return an OccupancyGrid's cells (a view, no copy) and geometry; InvalidMessage if bad."""
+    check_frame(msg.header.frame_id, world_frame, 'costmap')
+    info = msg.info
+    width, height, resolution = int(info.width), int(info.height), float(info.resolution)
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise InvalidMessage(f'costmap resolution {resolution!r} m is not > 0')
+    data = np.asarray(msg.data, np.int8)       # the message's array.array, not copied
+    if len(data) != width * height:
+        raise InvalidMessage(f'costmap has {len(data)} cells, not width x height = '
+                             f'{width} x {height}')
+    origin = pose_to_xy_yaw(info.origin, 'costmap origin')
+    return Grid(data.reshape(height, width), resolution, origin)

@@ -10,15 +10,27 @@ Subscriptions only store the latest valid message; planning happens in one place
   for exactly that answer before it steps, so a ROS run repeats the in-process episode.
 
 Topics (relative names, so namespaces and remaps work): subscribes ``odom``, ``goal_pose``,
-``<id>/pose``, ``<id>/twist``, ``<id>/goal_pose``; publishes ``cmd_vel``, ``local_plan``
-(Nav2's name for a controller's own plan), ``<id>/predicted_path``, ``markers`` and
-``/diagnostics`` (1 Hz, on the steady clock); see README.md.
+``<id>/pose``, ``<id>/twist``, ``<id>/goal_pose``, and what is in the way: ``scan``
+(sensor_msgs/LaserScan), ``costmap`` (nav_msgs/OccupancyGrid, as Nav2's local costmap) and a
+route on ``plan`` (nav_msgs/Path, as Nav2's planner server publishes it); publishes
+``cmd_vel``, ``local_plan`` (Nav2's name for a controller's own plan),
+``<id>/predicted_path``, ``markers`` and ``/diagnostics`` (1 Hz, on the steady clock); see
+README.md.
+
+Static obstacles (no TF: frames are checked, not transformed): a scan in ``robot_frame`` or
+``scan_frame`` (at ``scan_pose`` on the robot) is placed in the world frame with the latest
+odometry; a costmap in the world frame becomes points once per message
+(``core.occupancy``); the walls and obstacles of ``walls_file``. Each planning step hands
+the planner the points within its reach of the robot and of the people it models, less
+those a tracked person explains (``human_filter_radius``). A route replaces ``goal_pose``
+while it is not empty: each step's goal is ``route_lookahead`` ahead on it.
 
 Every published command is within the core's limits whatever the policy answered
 (``commands``); during a careful period (a track forgotten within ``hold_time``) its speed
 is capped at ``careful_speed``. Reaching the goal is logged once (INFO); planning for
 ``GOAL_BLOCKED_AFTER_S`` without getting nearer is a warning and a WARN ``/diagnostics``
-status naming the agent nearest the goal. Under ``use_sim_time`` with no ``/clock`` (or a
+status naming the agent nearest the goal (or the obstacle near the robot); a goal inside an
+obstacle is said at once. Under ``use_sim_time`` with no ``/clock`` (or a
 paused one) a steady-clock watchdog publishes zero velocity and says why.
 
 The logic lives in ``PlannerCore``, shared by ``PlannerNode`` (this module's ``main``) and
@@ -31,33 +43,40 @@ are in ``ros_params``; the latest inputs, track ageing and the Observation in ``
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import time
 from typing import Any, Callable, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from legible_nav.core.datatypes import PlanResult
+from legible_nav.core.datatypes import Observation, PlanResult
+from legible_nav.core.obstacles import StaticObstacles
+from legible_nav.core.occupancy import compose, grid_points, laser_points, within_any
 from legible_nav.core.params import METHODS, PlannerParams
 from legible_nav.core.planner import Planner
+from legible_nav.core.route import RouteFollower
 from legible_nav.evaluation.metrics import PLANNER_STATUS_SUFFIX, timing_stats
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.commands import braking_command, command_within_limits, LimitedCommand
 from legible_nav.nodes.common import run_node
-from legible_nav.nodes.node_tools import (quiet_after_shutdown, release_freed_memory,
-                                          subscribe_goal, Throttle)
+from legible_nav.nodes.node_tools import (GOAL_QOS, quiet_after_shutdown,
+                                          release_freed_memory, subscribe_goal, Throttle)
 from legible_nav.nodes.ros_params import (declare_planner_parameters, PlannerNodeParams,
                                           split_changes, updated)
 from legible_nav.nodes.tracks import LatestInputs, Scene, TrackAgeing
 from legible_nav.sim.policies import make_robot_policy
 from legible_nav.sim.scenarios import load_scenario_file
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
+from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
@@ -79,6 +98,18 @@ NEAR_GOAL_M = 3.0
 #: Under use_sim_time, a ROS clock standing still this long (s, at least three planning
 #: periods) holds the robot.
 CLOCK_STALL_S = 1.0
+#: A scan of more beams than this is warned about (its points are thinned all the same).
+MAX_SCAN_BEAMS = 10_000
+#: m between the samples of the route ahead checked against the obstacles.
+ROUTE_CHECK_SPACING = 0.1
+#: An obstacle this near (m) the robot is named when its goal counts as blocked.
+NEAR_OBSTACLE_M = 1.5
+#: A costmap subscription that takes the latched sample of a transient-local publisher (Nav2's
+#: costmaps, a map server); the volatile one beside it takes any publisher's updates.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+COSTMAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 
 
 def _track_pose(msg: PoseStamped, frame_id: str, topic: str) -> tuple[float, float, float]:
@@ -258,6 +289,28 @@ def nearest_to(point: np.ndarray, scene: Scene) -> tuple[str, float] | None:
     return name, float(np.hypot(*(places[name] - point[:2])))
 
 
+class ObstacleInputs:
+    """The latest scan's and costmap's obstacle points (world frame) and the route."""
+
+    def __init__(self) -> None:
+        self.scan_points: np.ndarray | None = None     # (P, 3) of the latest scan
+        self.scan_received: int | None = None          # node clock, ns
+        self.costmap_points = np.zeros((0, 3))         # (P, 3) of the latest costmap
+        self.costmap_key: tuple | None = None          # stamp and geometry of its message
+        self.costmap_cells: np.ndarray | None = None   # its cells (to tell a repeat)
+        self.costmap_pool = 1                          # cells pooled per side
+        self.route: RouteFollower | None = None
+        self.goal_pose: np.ndarray | None = None       # the latest goal_pose (no route)
+        self.used_points = 0                           # handed to the planner last step
+        self.route_blocked = ''                        # where the route ahead is blocked
+
+    def scan_age(self, now_ns: int) -> float | None:
+        """Return how long ago (s) the latest scan arrived (None: no scan yet)."""
+        if self.scan_received is None:
+            return None
+        return (now_ns - self.scan_received) / NS_PER_S
+
+
 class PlannerCore:
     """
     The planner's logic, shared by the plain ``PlannerNode`` and the managed one.
@@ -287,6 +340,7 @@ class PlannerCore:
         self._last_mode = WAITING
         self._last_reason = 'no odometry yet'
         self.inputs = LatestInputs(settings.humans, settings.peripheral)
+        self.static = ObstacleInputs()
         self.goal_progress = GoalProgress()
         self.blocked = ''              # why the goal counts as blocked ('' = it does not)
         self.clock_watch = ClockWatch(max(CLOCK_STALL_S, 3.0 / settings.rate_hz))
@@ -307,7 +361,17 @@ class PlannerCore:
                                *self.pred_pubs.values()]
 
         subs = [self.create_subscription(Odometry, 'odom', self._on_odom, 10),
-                subscribe_goal(self, 'goal_pose', self._on_goal)]
+                subscribe_goal(self, 'goal_pose', self._on_goal),
+                self.create_subscription(LaserScan, 'scan', self._on_scan,
+                                         qos_profile_sensor_data),
+                # volatile: matches volatile and transient-local publishers alike; the
+                # latched sample of the latter comes through _watch_costmap_publishers
+                self.create_subscription(OccupancyGrid, 'costmap', self._on_costmap,
+                                         COSTMAP_QOS),
+                # reliable volatile, as Nav2's planner server publishes its path
+                self.create_subscription(Path, 'plan', self._on_route, GOAL_QOS)]
+        self._costmap_topic = subs[3].topic_name
+        self._latched_costmap = None
         for name in self.inputs.agent_ids:
             subs += [self.create_subscription(PoseStamped, f'{name}/pose',
                                               lambda m, n=name: self._on_pose(n, m),
@@ -331,6 +395,8 @@ class PlannerCore:
             self.own_timers.append(self.create_timer(period, self._on_clock_watch,
                                                      clock=steady))
         self.own_timers.append(self.create_timer(1.0, self._publish_diagnostics, clock=steady))
+        self.own_timers.append(self.create_timer(1.0, self._watch_costmap_publishers,
+                                                 clock=steady))
         self.active = True
 
     def log_started(self) -> None:
@@ -356,6 +422,7 @@ class PlannerCore:
         for pub in self.own_publishers:
             destroy_publisher(pub)
         self.own_subscriptions, self.own_publishers, self.pred_pubs = [], [], {}
+        self._latched_costmap = None
         self.policy = None
         release_freed_memory()
 
@@ -365,9 +432,14 @@ class PlannerCore:
         self.core_params = core_params
         walls_file = self.settings.walls_file
         self.walls: tuple = ()
+        self.file_points = np.zeros((0, 3))
+        self.file_polygons: tuple = ()
         if walls_file:
             try:
-                self.walls = load_scenario_file(walls_file).walls
+                scenario = load_scenario_file(walls_file)
+                self.walls = scenario.walls
+                self.file_points = scenario.obstacle_points()
+                self.file_polygons = scenario.obstacle_polygons()
             except ValueError as err:
                 raise ValueError(f'parameter walls_file = {walls_file!r}: {err}') from None
         if self.settings.lockstep and core_params.max_planning_ms > 0:
@@ -394,6 +466,13 @@ class PlannerCore:
         self.ageing = TrackAgeing(settings.human_timeout, settings.human_drop_timeout,
                                   settings.hold_time, settings.hold_growth,
                                   self.agent_radius, settings.lockstep)
+        # how far from the robot (or a modelled person) a static surface can make a row of
+        # this step: the farthest a plan goes within the horizon, the rows' reach and the
+        # largest clearance
+        p = core_params
+        speed = max(abs(p.limits.v_max), abs(p.limits.v_min))
+        self.obstacle_reach = speed * p.horizon * p.dt + p.obstacle_reach + 0.5 * max(
+            p.ego.collision_radius, p.other.collision_radius, p.safety.radius)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """
@@ -451,9 +530,16 @@ class PlannerCore:
         goal = self._converted('goal_pose', conv.goal_from_pose, msg, self.settings.frame_id)
         if goal is None:
             return
+        if self.static.route is not None:
+            if self.static.goal_pose is None or not np.array_equal(goal, self.static.goal_pose):
+                self.get_logger().info(f'goal [{goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}] '
+                                       f'kept for later: following the route on plan (an '
+                                       f'empty plan returns to goal_pose)')
+            self.static.goal_pose = goal
+            return
         if self.inputs.goal is None or not np.array_equal(goal, self.inputs.goal):
             self.get_logger().info(f'goal [{goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f}]')
-        self.inputs.goal = goal
+        self.static.goal_pose = self.inputs.goal = goal
         self._on_input()
 
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
@@ -477,6 +563,114 @@ class PlannerCore:
                                self.settings.frame_id)
         if goal is not None:
             self.inputs.tracks[name].goal = goal
+
+    def _warn(self, key: str, text: str) -> None:
+        """Warn (throttled per key) about an input that is used, or used in part."""
+        if self.throttle.ready(key):
+            self.get_logger().warning(text)
+
+    def _on_scan(self, msg: LaserScan) -> None:
+        settings = self.settings
+        scan = self._converted('scan', conv.scan_data, msg)
+        on_robot = self._converted('scan', conv.scan_pose_on_robot, msg.header.frame_id,
+                                   settings.robot_frame, settings.scan_frame,
+                                   settings.scan_pose)
+        robot = self.inputs.robot_state
+        if scan is None or on_robot is None or robot is None:
+            return          # (without odometry the robot is held anyway)
+        beams = len(scan.ranges)
+        # REP 117: +inf is nothing within range_max (open space), NaN a failed reading
+        readable = np.isfinite(scan.ranges) | (scan.ranges == np.inf)
+        if beams and not readable.any():
+            self._reject('scan', conv.InvalidMessage(f'scan has no reading in any of its '
+                                                     f'{beams} beams (all NaN or -inf)'))
+            return
+        # The robot's pose at the scan's stamp needs TF (odom -> base_link then); the
+        # latest odometry stands in for it: it is at most one odometry period older or
+        # newer than the scan, a few centimetres at walking speeds.
+        pose = compose((float(robot[0]), float(robot[1]), float(robot[2])), on_robot)
+        points = laser_points(scan.ranges, scan.angle_min, scan.angle_increment,
+                              scan.range_min, scan.range_max, pose)
+        if beams > MAX_SCAN_BEAMS:
+            self._warn('scan beams', f'scan has {beams} beams (more than {MAX_SCAN_BEAMS}): '
+                                     f'its points are thinned to {len(points)}')
+        if not len(points):
+            self._warn('scan empty', f'scan: none of its {beams} beams has a reading within '
+                                     f'[{scan.range_min:g}, {scan.range_max:g}] m (NaN, inf '
+                                     f'or out of range): no obstacle from this scan')
+        self.static.scan_points = points
+        self.static.scan_received = self._now_ns()
+
+    def _on_costmap(self, msg: OccupancyGrid) -> None:
+        grid = self._converted('costmap', conv.grid_data, msg, self.settings.frame_id)
+        if grid is None:
+            return
+        static = self.static
+        key = (conv.stamp_to_ns(msg.header.stamp), grid.cells.shape, grid.resolution,
+               grid.origin)
+        # a transient-local publisher's message comes on both subscriptions: convert it once
+        if key == static.costmap_key and np.array_equal(grid.cells, static.costmap_cells):
+            return
+        result = grid_points(grid.cells, grid.resolution, grid.origin,
+                             self.settings.occupied_threshold)
+        rows, cols = grid.cells.shape
+        if result.pool > 1:
+            self._warn('costmap pooled', f'costmap of {cols} x {rows} cells: pooled to '
+                                         f'{result.resolution:g} m cells ({result.pool} x '
+                                         f'{result.pool} each) to bound the work')
+        if static.costmap_key is None or key[1:3] != static.costmap_key[1:3]:
+            self.get_logger().info(f'costmap {cols} x {rows} cells of {grid.resolution:g} m: '
+                                   f'{result.occupied} occupied, {len(result.points)} '
+                                   f'obstacle points')
+        static.costmap_key, static.costmap_cells = key, grid.cells
+        static.costmap_points, static.costmap_pool = result.points, result.pool
+
+    @quiet_after_shutdown
+    def _watch_costmap_publishers(self) -> None:
+        """
+        Take a transient-local costmap publisher's latched sample with a subscription of its own.
+
+        A volatile subscription matches every publisher but never gets what was published
+        before it matched (a map published once); a transient-local one gets that but does
+        not match a volatile publisher, and both sides would report the incompatible QoS. So
+        the transient-local subscription exists only while such a publisher does.
+        """
+        latched = any(info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                      for info in self.get_publishers_info_by_topic(self._costmap_topic))
+        if latched and self._latched_costmap is None:
+            self._latched_costmap = self.create_subscription(
+                OccupancyGrid, self._costmap_topic, self._on_costmap, LATCHED_QOS,
+                # a volatile publisher beside the latched one is served by the other one
+                event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda e: None))
+            self.own_subscriptions.append(self._latched_costmap)
+        elif not latched and self._latched_costmap is not None:
+            self.own_subscriptions.remove(self._latched_costmap)
+            self.destroy_subscription(self._latched_costmap)
+            self._latched_costmap = None
+
+    def _on_route(self, msg: Path) -> None:
+        route = self._converted('plan', conv.route_from_path, msg, self.settings.frame_id)
+        if route is None:
+            return
+        points, heading = route
+        static = self.static
+        if not len(points):
+            if static.route is not None:
+                self.get_logger().info('empty plan: the route is over, back to goal_pose')
+                static.route, self.inputs.goal = None, static.goal_pose
+                self._on_input()
+            return
+        old = static.route
+        if old is not None and old.final_heading == heading and \
+                np.array_equal(RouteFollower(points).points, old.points):
+            return                          # the same route again: keep its progress
+        static.route = RouteFollower(points, heading)
+        self.inputs.goal = static.route.final_goal
+        if old is None:
+            end = ', '.join(f'{c:.2f}' for c in self.inputs.goal)
+            self.get_logger().info(f'route of {len(points)} points, '
+                                   f'{static.route.length:.2f} m, to [{end}]')
+        self._on_input()
 
     @quiet_after_shutdown
     def _on_input(self) -> None:
@@ -511,7 +705,7 @@ class PlannerCore:
             return self._hold(WAITING, f'odometry is {age:.2f} s old (odom_timeout '
                                        f'{settings.odom_timeout:g} s)')
         if inputs.goal is None:
-            return self._hold(WAITING, 'no goal yet (goal_pose)')
+            return self._hold(WAITING, 'no goal yet (goal_pose, or a route on plan)')
         dist = inputs.goal_distance()
         if settings.goal_tolerance > 0 and dist <= settings.goal_tolerance:
             # the end of a task, not a problem: the mode change logs it once, at INFO
@@ -547,21 +741,131 @@ class PlannerCore:
         self.cmd_pub.publish(conv.command_message(0.0, 0.0, self.settings.cmd_vel_stamped,
                                                   stamp, self.settings.robot_frame))
 
-    def _check_progress(self, scene: Scene) -> None:
-        """Warn, with the reason, when planning has not brought the robot nearer its goal."""
+    # ------------------------------------------------------------ static obstacles
+    def _static_points(self, obs: Observation) -> np.ndarray:
+        """
+        Return (P, 3) every static point of this step, less those a tracked person explains.
+
+        The walls file's circles, the costmap's cells and the latest scan's returns, if that
+        is not older than scan_timeout.
+        """
+        static, settings = self.static, self.settings
+        parts = [self.file_points, static.costmap_points]
+        age = static.scan_age(self._now_ns())
+        if age is not None and age > settings.scan_timeout:
+            self._warn('scan old', f'scan is {age:.2f} s old (scan_timeout '
+                                   f'{settings.scan_timeout:g} s): its points are not used')
+        elif static.scan_points is not None:
+            parts.append(static.scan_points)
+        points = np.concatenate(parts)
+        people = np.concatenate([obs.human_states[:, :2], obs.peripheral_states[:, :2]])
+        if len(points) and len(people) and settings.human_filter_radius > 0:
+            # a person seen by the laser (or marked in a costmap) is the person's model's
+            points = points[~within_any(points, people, settings.human_filter_radius)]
+        return points
+
+    def _with_static_obstacles(self, scene: Scene) -> tuple[Scene, StaticObstacles, str]:
+        """
+        Return (the scene with this step's goal and obstacles, those obstacles, goal problem).
+
+        The goal problem says why the goal cannot be reached ('' if it can). Only the points
+        a plan of this step can reach are handed over, those within obstacle_reach of the
+        robot or of a modelled person (the planner crops again).
+        """
+        obs = scene.observation
+        robot = obs.robot_state[:2]
+        points = self._static_points(obs)
+        goal_problem = self._static_goal_problem(self.inputs.goal, points)
+        centres = np.vstack([robot[None], obs.human_states[:, :2]])
+        reach = self.obstacle_reach + (float(points[:, 2].max()) if len(points) else 0.0)
+        near = points[within_any(points, centres, reach)]
+        static = StaticObstacles(near, self.file_polygons)
+        goal = obs.robot_goal
+        self.static.route_blocked = ''
+        if self.static.route is not None:
+            goal = self.static.route.goal(robot, self.settings.route_lookahead)
+            self._check_route(static)
+        self.static.used_points = len(near)
+        obs = dataclasses.replace(obs, robot_goal=goal, obstacle_points=near,
+                                  obstacle_polygons=self.file_polygons)
+        return dataclasses.replace(scene, observation=obs), static, goal_problem
+
+    def _static_goal_problem(self, goal: np.ndarray, points: np.ndarray) -> str:
+        """Say why the robot cannot get within goal_tolerance of its goal ('' if it can)."""
+        clearance = self.agent_radius
+        # nearer than this to a surface, the robot's plan (clearance) stops it outside the
+        # goal tolerance
+        limit = clearance - self.settings.goal_tolerance
+        if limit <= 0:
+            return ''
+        g = goal[:2]
+        nearby = points[within_any(points, g[None], limit + float(points[:, 2].max()))] \
+            if len(points) else points
+        distance = float(StaticObstacles(nearby, self.file_polygons).distance(g)[0])
+        for wall in self.walls:
+            n, b = wall.halfplane()
+            distance = min(distance, float(n @ g - b))
+        if distance >= limit:
+            return ''
+        where = 'inside an obstacle' if distance < 0 else \
+            f'{distance:.2f} m from an obstacle'
+        return (f'the goal [{g[0]:.2f}, {g[1]:.2f}] is {where}; the robot keeps '
+                f'{clearance:g} m (ego.collision_radius / 2) from obstacles, so it stops as '
+                f'close as it safely can')
+
+    def _check_route(self, static: StaticObstacles) -> None:
+        """Warn when the route ahead passes nearer an obstacle than the robot may go."""
+        route, stop = self.static.route, self.core_params.safety.obstacle_stop_distance
+        start = route.progress
+        end = min(route.length, start + self.settings.route_lookahead)
+        if not len(static):
+            return
+        # RouteFollower.point_at for every sample at once
+        along = np.clip(np.arange(start, end + ROUTE_CHECK_SPACING, ROUTE_CHECK_SPACING),
+                        0.0, route.length)
+        samples = np.column_stack([np.interp(along, route.arc, route.points[:, 0]),
+                                   np.interp(along, route.arc, route.points[:, 1])])
+        distance = static.distance(samples)
+        k = int(np.argmin(distance))
+        if distance[k] < stop:
+            x, y = samples[k]
+            self.static.route_blocked = (
+                f'the route passes {max(distance[k], 0.0):.2f} m from an obstacle at '
+                f'[{x:.2f}, {y:.2f}], nearer than safety.obstacle_stop_distance {stop:g} m: '
+                f'the robot keeps its distance and may not get past')
+            self._warn('route blocked', self.static.route_blocked)
+
+    def _to_go(self) -> float:
+        """Return how far (m) the robot still has to go: along its route, or to its goal."""
+        route = self.static.route
+        return route.length - route.progress if route is not None \
+            else self.inputs.goal_distance()
+
+    def _check_progress(self, scene: Scene, static: StaticObstacles,
+                        goal_problem: str = '') -> None:
+        """Warn, with the reason, when planning does not bring the robot nearer its goal."""
         goal = self.inputs.goal
-        still_s = self.goal_progress.stalled_s(goal, self.inputs.goal_distance(),
-                                               self._now_ns())
-        if still_s is None:
+        still_s = self.goal_progress.stalled_s(goal, self._to_go(), self._now_ns())
+        if goal_problem:
+            blocked = f'goal blocked: {goal_problem}'
+        elif still_s is None:
             if self.blocked:
                 self.get_logger().info('goal no longer blocked: the robot is getting nearer')
             self.blocked = ''
             return
-        nearest = nearest_to(goal, scene)
-        who = (f'{nearest[0]!r} {nearest[1]:.1f} m from the goal' if nearest is not None
-               and nearest[1] <= NEAR_GOAL_M else 'nobody tracked near the goal')
-        self.blocked = (f'goal blocked: no progress for {still_s:.0f} s '
-                        f'({self.inputs.goal_distance():.2f} m to go), {who}')
+        else:
+            nearest = nearest_to(goal, scene)
+            who = (f'{nearest[0]!r} {nearest[1]:.1f} m from the goal' if nearest is not None
+                   and nearest[1] <= NEAR_GOAL_M else 'nobody tracked near the goal')
+            blocked = (f'goal blocked: no progress for {still_s:.0f} s '
+                       f'({self._to_go():.2f} m to go), {who}')
+            robot = scene.observation.robot_state[:2]
+            distance = float(static.distance(robot)[0]) if len(static) else math.inf
+            if distance <= NEAR_OBSTACLE_M:
+                blocked += f', an obstacle {distance:.2f} m from the robot'
+            if self.static.route_blocked:
+                blocked += f'; {self.static.route_blocked}'
+        self.blocked = blocked
         if self.throttle.ready('goal blocked'):
             self.get_logger().warning(self.blocked)
 
@@ -635,10 +939,11 @@ class PlannerCore:
         """
         settings = self.settings
         scene = self.inputs.observation(self._now_ns(), self.ageing, self.walls)
+        scene, static, goal_problem = self._with_static_obstacles(scene)
         self._report_tracks(scene)
         result, command, mode, reason = self._plan(scene)
         self.stats.record_scene(scene, result)
-        self._check_progress(scene)
+        self._check_progress(scene, static, goal_problem)
         self._report_command(command)
         stamp = conv.ns_to_stamp(stamp_ns)
         self.stats.counts[mode] += 1
@@ -681,6 +986,17 @@ class PlannerCore:
         """Return everything /diagnostics reports."""
         values = self.stats.values(self._last_mode, self._last_reason, self.method)
         values['goal_blocked'] = self.blocked
+        static = self.static
+        values['obstacle_points'] = static.used_points
+        values['scan_points'] = len(static.scan_points) if static.scan_points is not None \
+            else 0
+        values['scan_age_s'] = static.scan_age(self._now_ns())
+        values['costmap_points'] = len(static.costmap_points)
+        values['costmap_pool'] = static.costmap_pool
+        route = static.route
+        values['route_points'] = len(route.points) if route is not None else 0
+        values['route_to_go_m'] = route.length - route.progress if route is not None else None
+        values['route_blocked'] = static.route_blocked
         return values
 
     def diagnostic_status(self) -> tuple[int, str]:

@@ -31,6 +31,7 @@ from typing import Any
 
 from legible_nav.core.params import (check_fields, field_spec, method_preset, METHODS,
                                      none_for_negative, PlannerParams, robot_facing, spec)
+from legible_nav.core.route import ROUTE_LOOKAHEAD
 from legible_nav.nodes.node_tools import declare
 from legible_nav.sim.policies import ROBOT_METHODS
 from rclpy.node import Node
@@ -97,12 +98,30 @@ class PlannerNodeParams:
                                        'false: a plain Twist, as teleop tools publish')
     frame_id: str = _read_only('odom', 'world frame of poses and goals; messages in other '
                                'frames are rejected')
-    robot_frame: str = _read_only('base_link', 'frame_id of a stamped cmd_vel')
+    robot_frame: str = _read_only('base_link', "the robot's own frame: frame_id of a stamped "
+                                  'cmd_vel and of a scan taken in the robot frame')
     lockstep: bool = _read_only(False, 'plan once per new state set (odometry and every track '
                                 'with the same stamp) and answer with its stamp, for the '
                                 'lockstep simulator')
-    walls_file: str = _read_only('', "a scenario YAML whose 'walls' the planner avoids ('' = "
-                                 'none)')
+    walls_file: str = _read_only('', "a scenario YAML whose 'walls' and 'obstacles' the "
+                                 "planner avoids ('' = none)")
+    scan_frame: str = _read_only('', 'the frame of a scan taken in a scanner frame (its pose on '
+                                 "the robot is scan_pose); '' = scans only in robot_frame; "
+                                 'scans in any other frame are rejected')
+    scan_pose: tuple[float, ...] = _node_field(
+        (0.0, 0.0, 0.0), -100.0, 100.0, doc='the pose [x, y, yaw] (m, m, rad) of scan_frame on '
+        'the robot (in robot_frame)')
+    scan_timeout: float = _node_field(
+        0.5, 0.0, 3600.0, doc='a scan that arrived longer ago than this (s) is not used')
+    human_filter_radius: float = _node_field(
+        0.6, 0.0, 10.0, doc='scan points and costmap cells this close (m) to a tracked '
+        "person's position are the person, left to its model, not a static obstacle; 0 = none")
+    occupied_threshold: int = _node_field(
+        100, 1, 100, doc='costmap cells with at least this value are obstacles (100: Nav2 '
+        "lethal cells and a map's occupied ones; unknown, -1, is free)", change=RESTART)
+    route_lookahead: float = _node_field(
+        ROUTE_LOOKAHEAD, 0.0, 100.0, doc='with a route on plan, the goal of each step is the '
+        "route point this far (m) ahead of the robot's projection on it")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -116,6 +135,8 @@ class PlannerNodeParams:
                                  f'topic prefix such as "human")')
         if len(set(ids)) != len(ids):
             raise ValueError('parameters humans and peripheral: ids must be unique')
+        if len(self.scan_pose) != 3:
+            raise ValueError(f'parameter scan_pose = {list(self.scan_pose)} must be [x, y, yaw]')
         if self.lockstep and not self.cmd_vel_stamped:
             raise ValueError('parameter lockstep = true needs cmd_vel_stamped = true: the '
                              'simulator matches each command to its state by the stamp')
