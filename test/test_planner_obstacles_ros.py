@@ -424,8 +424,10 @@ def test_robot_without_a_route_never_touches_a_wall_across_its_way_and_says_why(
     started = time.monotonic()
     wall = StaticObstacles(polygons=(np.array([[1.5, -20.0], [1.5, 20.0]]),))
     planner, world = start_world(start_node, ros_node, wall)
-    # a scan in a frame the planner does not know: refused, naming it
-    world.scan_pub.publish(scan_message(np.full(BEAMS, 1.0), 'laser_link'))
+    # scans in a frame the planner does not know (a few: best effort): refused, naming it
+    for _ in range(5):
+        world.scan_pub.publish(scan_message(np.full(BEAMS, 1.0), 'laser_link'))
+        time.sleep(0.1)
     # blocked after GOAL_BLOCKED_AFTER_S (10 s) without progress, then in /diagnostics
     world.run(20.0, lambda w: any(d.get('goal_blocked') for d in w.diags()))
     blocked = [d['goal_blocked'] for d in world.diags() if d.get('goal_blocked')]
