@@ -279,12 +279,12 @@ def test_a_route_through_an_obstacle_and_a_goal_inside_one_are_said_at_once(ros_
         assert within_limits(node.plan_and_publish(stamp))
         level, message = node.diagnostic_status()
         assert level == 1 and re.fullmatch(
-            r'goal blocked: the goal \[2\.50, 0\.00\] is 0\.0\d m from an obstacle; the robot '
-            r'keeps 0\.5 m \(ego\.collision_radius / 2\) from obstacles, so it stops as close '
-            r'as it safely can', message), message
+            r'goal blocked: the goal is 0\.0\d m from an obstacle surface, within the robot '
+            r'clearance 0\.5 m; the robot stops as close as it can', message), message
+        assert node.diagnostic_values()['goal_blocked'] == message
     log = capfd.readouterr().err
     assert re.search(r'\[WARN\].*the route passes', log), log
-    assert re.search(r'\[WARN\].*goal blocked: the goal \[2\.50, 0\.00\]', log), log
+    assert re.search(r'\[WARN\].*goal blocked: the goal is 0\.0\d m from an obstacle', log), log
 
 
 # ------------------------------------------------------------ over DDS

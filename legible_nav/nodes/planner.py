@@ -54,7 +54,7 @@ from legible_nav.core.datatypes import Observation, PlanResult
 from legible_nav.core.obstacles import StaticObstacles
 from legible_nav.core.occupancy import compose, grid_points, laser_points, within_any
 from legible_nav.core.params import METHODS, PlannerParams
-from legible_nav.core.planner import Planner
+from legible_nav.core.planner import goal_blocked, Planner
 from legible_nav.core.route import RouteFollower
 from legible_nav.evaluation.metrics import PLANNER_STATUS_SUFFIX, timing_stats
 from legible_nav.nodes import conversions as conv
@@ -791,27 +791,17 @@ class PlannerCore:
         return dataclasses.replace(scene, observation=obs), static, goal_problem
 
     def _static_goal_problem(self, goal: np.ndarray, points: np.ndarray) -> str:
-        """Say why the robot cannot get within goal_tolerance of its goal ('' if it can)."""
+        """
+        Say why the goal cannot be reached among this step's obstacles ('' if it can).
+
+        The planner says it too (PlanDiagnostics.goal_blocked), of the obstacles within its
+        reach; this asks the same of every obstacle near the goal, however far it is.
+        """
         clearance = self.agent_radius
-        # nearer than this to a surface, the robot's plan (clearance) stops it outside the
-        # goal tolerance
-        limit = clearance - self.settings.goal_tolerance
-        if limit <= 0:
-            return ''
         g = goal[:2]
-        nearby = points[within_any(points, g[None], limit + float(points[:, 2].max()))] \
+        near = points[within_any(points, g[None], clearance + float(points[:, 2].max()))] \
             if len(points) else points
-        distance = float(StaticObstacles(nearby, self.file_polygons).distance(g)[0])
-        for wall in self.walls:
-            n, b = wall.halfplane()
-            distance = min(distance, float(n @ g - b))
-        if distance >= limit:
-            return ''
-        where = 'inside an obstacle' if distance < 0 else \
-            f'{distance:.2f} m from an obstacle'
-        return (f'the goal [{g[0]:.2f}, {g[1]:.2f}] is {where}; the robot keeps '
-                f'{clearance:g} m (ego.collision_radius / 2) from obstacles, so it stops as '
-                f'close as it safely can')
+        return goal_blocked(StaticObstacles(near, self.file_polygons), g, clearance)
 
     def _check_route(self, static: StaticObstacles) -> None:
         """Warn when the route ahead passes nearer an obstacle than the robot may go."""
@@ -847,7 +837,7 @@ class PlannerCore:
         goal = self.inputs.goal
         still_s = self.goal_progress.stalled_s(goal, self._to_go(), self._now_ns())
         if goal_problem:
-            blocked = f'goal blocked: {goal_problem}'
+            blocked = goal_problem
         elif still_s is None:
             if self.blocked:
                 self.get_logger().info('goal no longer blocked: the robot is getting nearer')
