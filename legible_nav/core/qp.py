@@ -23,6 +23,7 @@ import math
 from typing import Sequence
 
 from legible_nav.core import dynamics
+from legible_nav.core.datatypes import SOLVED_STATUSES
 from legible_nav.core.inconvenience import convenience_hessian
 from legible_nav.core.osqp_session import OSQP_INF, OSQPAnswer, OSQPSession
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
@@ -38,6 +39,8 @@ import numpy as np
 # dominates OSQP's cost scaling and makes every solve several times slower, even when the
 # budget is inactive (docs/performance.md).
 BUDGET_SLACK_PENALTY = 1e4
+# The curvature of the wall slack's cost (its penalty is the linear wall_slack_weight).
+WALL_SLACK_CURVATURE = 1.0
 _NO_OTHERS = np.zeros((0, 0, 2))
 
 
@@ -86,6 +89,7 @@ class TrajectoryQP:
         self.p_pattern = CSCPattern.stacked(cost_entries(layout), (self.n1, self.n1), self.B)
         self.positions = ValuePositions.of(layout, self.a_pattern)
         self._build_cost_values(wall_slack_weight)
+        self.wall_slack_weight = wall_slack_weight
         lo, hi, q, self.u_step = _constant_bounds(layout, limits, dt, wall_slack_weight,
                                                   self.cost.slack_penalty)
         a_values = constant_constraint_values(self.a_pattern.entries)[self.a_pattern.perm]
@@ -201,9 +205,26 @@ class TrajectoryQP:
         # factorisation that fails every later solve. A sum is finite iff every entry is.
         if not math.isfinite(float(self._buffer.sum()) + lam):
             return _refused(self.layout, x0, 'non-finite problem data')
-        result = self._unpack(self._run_osqp(px, lam, lin_states, lin_key), x0, position_steps)
+        answer = self._run_osqp(px, lam, lin_states, lin_key)
+        if self.W and answer.status not in SOLVED_STATUSES:
+            # The wall and obstacle rows are hard at first: their slack's penalty would
+            # dominate OSQP's cost scaling in every solve (docs/performance.md). Only when
+            # they cannot all hold does the slack take up the excess (exact penalty).
+            self._soft_walls(True)
+            failed = answer
+            answer = self._run_osqp(px, lam, lin_states, lin_key)
+            answer = answer._replace(iterations=answer.iterations + failed.iterations,
+                                     solve_ms=answer.solve_ms + failed.solve_ms)
+            self._soft_walls(False)
+        result = self._unpack(answer, x0, position_steps)
         self._last_states = result[2][0].states if single else result[0]
         return result
+
+    def _soft_walls(self, soft: bool) -> None:
+        """Let the wall rows' slack take values (at its penalty), or fix it at zero."""
+        rows, var = self.layout.rows, self.layout.variables
+        self.hi2[:, rows.wall_slack:rows.budget] = OSQP_INF if soft else 0.0
+        self.q2[:, var.wall_slack:var.budget_slack] = self.wall_slack_weight if soft else 0.0
 
     # --------------------------------------------------------- value writers
     def _write_dynamics(self, lin_states: np.ndarray, lin_controls: np.ndarray
@@ -491,7 +512,9 @@ def _cost_values(layout: QPLayout, entries: Entries, c: AgentCost, dt: float,
     if layout.shape.n_others:
         diag[var.collision_slack:var.wall_slack] = 2 * np.tile(disc, layout.shape.n_others)
     if layout.shape.n_walls:
-        diag[var.wall_slack:var.budget_slack] = 2 * wall_slack_weight
+        # the slack's penalty is linear (exact): a curvature of wall_slack_weight would
+        # dominate OSQP's scaling like its linear part did (TrajectoryQP._soft_walls)
+        diag[var.wall_slack:var.budget_slack] = 2 * WALL_SLACK_CURVATURE
     p_base = np.zeros(entries.count)
     p_base[entries.blocks['diag']] = diag
     p_base[entries.blocks['ctl_off']] = -curv[1:].ravel()     # pairs (s_t, s_{t+1}), t >= 1
@@ -517,13 +540,12 @@ def _constant_bounds(layout: QPLayout, limits: Limits, dt: float, wall_slack_wei
     hi[rows.control_box:rows.speed] = np.tile(u_step, shape.horizon)
     lo[rows.collision_slack:rows.wall] = 0.0
     lo[rows.wall_slack:rows.budget] = 0.0
+    hi[rows.wall_slack:rows.budget] = 0.0         # hard walls first (TrajectoryQP._soft_walls)
     if shape.budget:
         lo[rows.budget + 1] = 0.0
     q = np.zeros(var.count)
     if shape.n_others and collision_slack_penalty > 0.0:
         q[var.collision_slack:var.wall_slack] = collision_slack_penalty
-    if shape.n_walls:
-        q[var.wall_slack:var.budget_slack] = wall_slack_weight
     if shape.budget:
         q[var.budget_slack] = BUDGET_SLACK_PENALTY
     return lo, hi, q, u_step

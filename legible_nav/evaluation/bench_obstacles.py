@@ -6,8 +6,9 @@ behaviour, as the planner node runs it; two IBR humans) is recorded once; its ob
 are then given the obstacles as a planner node would see them: a 360-beam laser scan ray
 cast from the robot's pose (the people visible too, and their returns within
 ``HUMAN_SCAN_RADIUS`` left to their model, as the node does), or the cells of a costmap.
-Each variant is replayed with the obstacle rows of the shipped configuration and with other
-numbers of rows per step, alternately, for the cost of one row.
+(the planner node's conversion of the simulator's costmap: boundary cells, half a cell in
+radius). Each variant is replayed with the obstacle rows of the shipped configuration and
+with other numbers of rows per step, alternately, for the cost of one row.
 """
 
 from __future__ import annotations
@@ -17,10 +18,12 @@ from typing import Any, Callable
 
 from legible_nav.core.datatypes import Observation
 from legible_nav.core.obstacles import StaticObstacles
+from legible_nav.core.occupancy import grid_points, within_any
 from legible_nav.core.params import method_preset, PlannerParams
 from legible_nav.core.planner import Planner
 from legible_nav.evaluation.bench_problems import Episode, record_episode
 from legible_nav.sim.data_files import config_path
+from legible_nav.sim.occupancy_map import occupancy_map
 from legible_nav.sim.scenarios import load_scenario_file, Scenario
 import numpy as np
 
@@ -32,6 +35,8 @@ HUMAN_SCAN_RADIUS = 0.6       # m: the planner node's default
 BODY_RADIUS = 0.5             # m: a person as the laser sees them
 ROW_COUNTS = (0, 1, 3, 5)     # obstacle rows per step replayed for the cost of a row
 QUICK_STEPS = 15
+COSTMAP_RESOLUTION = 0.05     # m: the simulator's default
+OCCUPIED = 100
 
 
 def scan_points(obs: Observation, scenario: Scenario) -> np.ndarray:
@@ -45,11 +50,14 @@ def scan_points(obs: Observation, scenario: Scenario) -> np.ndarray:
     hit = np.isfinite(ranges)
     points = np.column_stack([x + ranges[hit] * np.cos(angles[hit]),
                               y + ranges[hit] * np.sin(angles[hit]), np.zeros(hit.sum())])
-    if len(obs.human_states):
-        gap = np.hypot(points[:, None, 0] - obs.human_states[None, :, 0],
-                       points[:, None, 1] - obs.human_states[None, :, 1]).min(axis=1)
-        points = points[gap > HUMAN_SCAN_RADIUS]
-    return points
+    return points[~within_any(points, obs.human_states[:, :2], HUMAN_SCAN_RADIUS)]
+
+
+def costmap_points(scenario: Scenario) -> np.ndarray:
+    """Return (P, 3) the points the planner node makes of the simulator's costmap."""
+    shapes = StaticObstacles(scenario.obstacle_points(), scenario.obstacle_polygons())
+    grid = occupancy_map(shapes, COSTMAP_RESOLUTION, 1.0)
+    return grid_points(grid.cells, grid.resolution, (*grid.origin, 0.0), OCCUPIED).points
 
 
 def with_static(obs: Observation, points: np.ndarray) -> Observation:
@@ -57,19 +65,18 @@ def with_static(obs: Observation, points: np.ndarray) -> Observation:
     return dataclasses.replace(obs, obstacle_points=points, obstacle_polygons=())
 
 
-def obstacle_episodes(quick: bool, seed: int,
-                      costmap_points: Callable[[Scenario], np.ndarray] | None = None
-                      ) -> list[Episode]:
-    """Record the obstacle scenario once; return its scan (and costmap) variants."""
+def obstacle_episodes(quick: bool, seed: int) -> list[Episode]:
+    """Record the obstacle scenario once; return its scan and costmap variants."""
     scenario = load_scenario_file(config_path('scenarios') / OBSTACLE_SCENARIO)
     recorded = record_episode(scenario, 'ibr', seed, QUICK_STEPS if quick else None,
                               params=node_params())
     out = [Episode(f'{scenario.name}, 360-beam scan',
                    [with_static(o, scan_points(o, scenario)) for o in recorded.observations])]
-    if costmap_points is not None:
-        cells = costmap_points(scenario)
-        out.append(Episode(f'{scenario.name}, costmap ({len(cells)} cells)',
-                           [with_static(o, cells) for o in recorded.observations]))
+    cells = costmap_points(scenario)
+    out.append(Episode(f'{scenario.name}, costmap ({len(cells)} boundary cells)',
+                       [with_static(o, cells[~within_any(cells, o.human_states[:, :2],
+                                                         HUMAN_SCAN_RADIUS)])
+                        for o in recorded.observations]))
     return out
 
 
@@ -107,4 +114,5 @@ def _mean_points(ep: Episode) -> float:
     return float(np.mean([len(o.obstacle_points) for o in ep.observations]))
 
 
-__all__ = ['compare_rows', 'node_params', 'obstacle_episodes', 'scan_points', 'with_static']
+__all__ = ['compare_rows', 'costmap_points', 'node_params', 'obstacle_episodes', 'scan_points',
+           'with_static']

@@ -89,6 +89,8 @@ def report(r: dict[str, Any]) -> str:
                   f"median {a['median_mm']:.4f} mm"]
     if 'safety' in r:
         lines += _safety_lines(r['safety'])
+    if 'obstacles' in r:
+        lines += _obstacle_lines(r['obstacles'])
     if 'node' in r:
         lines += _node_lines(r['node'])
     if 'plot' in r:
@@ -111,6 +113,23 @@ def _safety_lines(r: dict[str, Any]) -> list[str]:
             f"safety behaviour on: re-solved in {acted['replanned']}, guard braked in "
             f"{acted['guard_brake']} and stopped in {acted['guard_stopped']} of {r['steps']} "
             'steps']
+
+
+def _obstacle_lines(r: dict[str, Any]) -> list[str]:
+    """Format the obstacle cases: times per number of rows, and the cost of one row."""
+    rows = []
+    for name, case in r.items():
+        for count, times in case['by_rows'].items():
+            wall, cpu = np.asarray(times['wall']), np.asarray(times['cpu'])
+            rows.append(f'| {name} | {count} | {np.median(wall):.2f} | '
+                        f'{np.percentile(wall, 95):.2f} | {wall.max():.2f} | '
+                        f'{np.median(cpu):.2f} | {np.percentile(cpu, 95):.2f} |')
+    slopes = '; '.join(f"{name}: {case['cpu_ms_per_row']:.2f} ms CPU per row per step "
+                       f"({case['steps']} steps, {case['points']:.0f} points on average)"
+                       for name, case in r.items())
+    return [*_table('| obstacle case (ours_safe) | rows per step | median ms | p95 ms | max ms '
+                    '| CPU median ms | CPU p95 ms |', rows),
+            f'cost of one obstacle row per step (for every agent planned): {slopes}']
 
 
 def _table(header: str, rows: Iterable[str]) -> list[str]:

@@ -38,12 +38,13 @@ import time
 from typing import Any
 
 from legible_nav.core.planner import Planner
+from legible_nav.evaluation.bench_obstacles import compare_rows, obstacle_episodes
 from legible_nav.evaluation.bench_problems import (problem_set, QUICK_HEAD_ON_RUNS,
                                                    QUICK_SCALING_STEPS, QUICK_STEPS,
                                                    record_episode)
 from legible_nav.evaluation.bench_qp import profile_ours, qp_accuracy, split_ours
 from legible_nav.evaluation.bench_report import machine, plot_distribution, report
-from legible_nav.evaluation.bench_timing import compare, compare_safety, scaling
+from legible_nav.evaluation.bench_timing import compare, compare_safety, replay, scaling
 from legible_nav.evaluation.reference_planner import ReferencePlanner
 from legible_nav.evaluation.store import json_ready
 
@@ -68,6 +69,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--safety', action='store_true',
                         help='add ours with the safety behaviour off and on (ours_safe, '
                         "the planner node's default), replayed alternately")
+    parser.add_argument('--obstacles', action='store_true',
+                        help='add the obstacle cases: a furnished room with two people, seen '
+                        'as a 360-beam scan and as a costmap, with 0, 1, 3 and 5 obstacle rows '
+                        'per step (the cost of a row)')
     parser.add_argument('--node', type=int, default=0, metavar='STEPS',
                         help='also time the ROS planner node end to end (timer to cmd_vel) '
                         'for this many planning steps against the simulator node (needs '
@@ -92,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
         result['qp_accuracy'] = qp_accuracy(episodes, Planner)
     if args.safety:
         result['safety'] = compare_safety(episodes)
+    if args.obstacles:
+        result['obstacles'] = compare_rows(obstacle_episodes(args.quick, args.seed), replay)
     if args.plot:
         result['plot'] = plot_distribution(
             ours_ms, ref_ms, args.plot, ours_cpu, ref_cpu,

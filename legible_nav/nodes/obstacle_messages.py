@@ -13,6 +13,7 @@ import math
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
+from legible_nav.core.occupancy import laser_points
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.simulator_setup import scan_angles
 from legible_nav.sim.occupancy_map import OccupancyMap
@@ -20,6 +21,10 @@ from nav_msgs.msg import OccupancyGrid, Path
 import numpy as np
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Header
+
+
+# m: returns closer than this to one drawn are not drawn again
+DRAWN_SPACING = 0.01
 
 
 def scan_message(ranges: np.ndarray, stamp: Time, frame_id: str, max_range: float,
@@ -48,14 +53,9 @@ def scan_message(ranges: np.ndarray, stamp: Time, frame_id: str, max_range: floa
 
 def scan_points(msg: LaserScan) -> np.ndarray:
     """Return (N, 2) points of the scan's returns in its frame (inf, NaN, out of range left)."""
-    ranges = np.asarray(msg.ranges, float)
-    angles = msg.angle_min + msg.angle_increment * np.arange(len(ranges))
-    if not (math.isfinite(msg.angle_min) and math.isfinite(msg.angle_increment)):
-        raise conv.InvalidMessage(f'scan angles are not finite: angle_min {msg.angle_min}, '
-                                  f'angle_increment {msg.angle_increment}')
-    valid = np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max)
-    r, a = ranges[valid], angles[valid]
-    return np.column_stack([r * np.cos(a), r * np.sin(a)])
+    scan = conv.scan_data(msg)
+    return laser_points(scan.ranges, scan.angle_min, scan.angle_increment, scan.range_min,
+                        scan.range_max, (0.0, 0.0, 0.0), spacing=DRAWN_SPACING)[:, :2]
 
 
 def occupancy_grid_message(grid: OccupancyMap, stamp: Time, frame_id: str) -> OccupancyGrid:
@@ -74,18 +74,12 @@ def occupancy_grid_message(grid: OccupancyMap, stamp: Time, frame_id: str) -> Oc
 
 def occupancy_grid_to_map(msg: OccupancyGrid) -> OccupancyMap:
     """Return the map of an OccupancyGrid; InvalidMessage if rotated, non-finite or short."""
-    info = msg.info
-    x, y, yaw = conv.pose_to_xy_yaw(info.origin, 'costmap origin')
+    grid = conv.grid_data(msg, msg.header.frame_id)
+    x, y, yaw = grid.origin
     if abs(yaw) > 1e-9:
         raise conv.InvalidMessage(f'costmap origin rotated by {yaw:.3f} rad: only '
                                   'axis-aligned maps are drawn')
-    if not (math.isfinite(info.resolution) and info.resolution > 0):
-        raise conv.InvalidMessage(f'costmap resolution {info.resolution} is not > 0')
-    if len(msg.data) != info.width * info.height:
-        raise conv.InvalidMessage(f'costmap has {len(msg.data)} cells for '
-                                  f'{info.width} x {info.height}')
-    cells = np.asarray(msg.data, np.int8).reshape(info.height, info.width)
-    return OccupancyMap((x, y), float(info.resolution), cells)
+    return OccupancyMap((x, y), grid.resolution, np.array(grid.cells))
 
 
 def route_to_path(route: np.ndarray, stamp: Time, frame_id: str) -> Path:
