@@ -206,12 +206,12 @@ class SafetyWorld:
         with self.lock:
             self.t0 = time.monotonic()
 
-    def send_goal(self) -> None:
+    def send_goal(self, goal: tuple[float, float, float] = GOAL) -> None:
         """Latch the goal."""
         from legible_nav.nodes import conversions as conv
         with self.lock:
             self.goal_time = self.now()
-        self.goal_pub.publish(conv.goal_to_pose(GOAL, self.node.get_clock().now().to_msg(),
+        self.goal_pub.publish(conv.goal_to_pose(goal, self.node.get_clock().now().to_msg(),
                                                 'odom'))
 
     def run(self, until: float, stop: Callable[['SafetyWorld'], bool] = lambda w: False
@@ -431,15 +431,27 @@ def test_a_person_far_away_is_left_out_and_the_robot_goes_on(start_node, ros_nod
     assert_commands_within_limits(world, planner)
 
 
-@pytest.mark.parametrize('speed', [-1.0, 3.0, 49.0])
+# Each wrong speed for 2 s, 1 s of the true speed between them; the goal far enough that the
+# robot is still on its way (not braking for its goal) when the last one comes.
+BAD_ODOMETRY = ((1.0, 3.0, -1.0), (4.0, 6.0, 3.0), (7.0, 9.0, 49.0))   # (from, to, speed)
+FAR_GOAL = (30.0, 0.0, 0.0)
+
+
 def test_odometry_speed_outside_the_limits_never_gives_a_command_outside_them(
-        start_node, ros_node, speed):
-    bad = (1.0, 3.0)
-    planner, world = start(start_node, ros_node, None, track=lambda t: 'none',
-                           odom_speed=lambda t, v: speed if bad[0] <= t < bad[1] else v)
-    world.run(bad[1] + 1.0)
-    during = [c for c in world.received() if bad[0] + 0.2 <= c[0] < bad[1]]
-    report(f'odometry speed {speed}', world, commands_while_bad=len(during),
-           v_while_bad=sorted({round(c[1], 3) for c in during})[:8])
-    assert len(during) >= 10, summary(world, planner)
+        start_node, ros_node):
+    def reported(t: float, v: float) -> float:
+        return next((speed for start_, end, speed in BAD_ODOMETRY if start_ <= t < end), v)
+
+    planner, world = start(start_node, ros_node, None, goal=False, track=lambda t: 'none',
+                           odom_speed=reported)
+    world.send_goal(FAR_GOAL)
+    world.run(BAD_ODOMETRY[-1][1] + 1.0)
+    for bad_from, bad_to, speed in BAD_ODOMETRY:
+        during = [c for c in world.received() if bad_from + 0.2 <= c[0] < bad_to]
+        report(f'odometry speed {speed}', world, commands_while_bad=len(during),
+               v_while_bad=sorted({round(c[1], 3) for c in during})[:8])
+        assert len(during) >= 10, (speed, summary(world, planner))
+        assert all(V_MIN - LIMIT_TOLERANCE <= c[1] <= V_MAX + LIMIT_TOLERANCE and
+                   abs(c[2]) <= OMEGA_MAX + LIMIT_TOLERANCE for c in during), \
+            (speed, summary(world, planner))
     assert_commands_within_limits(world, planner)
