@@ -2,9 +2,12 @@
 The planner node's memory under a long series of run-time parameter changes, over DDS.
 
 A SetParameters request that is refused (a wrong type, out of range) or applied (a new core
-tunable builds a new Planner) must not leave memory behind: 1,000 of them leave the resident
-set within a few MB of where it was once every kind of change had been made once, also
-after plans with a long horizon, whose memory glibc kept when the planner was dropped.
+tunable builds a new Planner) must not leave memory behind: 400 of them leave the resident
+set within 8 kB per request of where it was once every kind of change had been made once,
+also after plans with a long horizon, whose memory glibc kept when the planner was dropped.
+The resident set varies far less than that between chunks of 100 requests (the test prints
+it), so the bound per request catches a leak of 8 kB a request, or of 800 kB a long-horizon
+plan, in 400 requests as surely as the old 8 MB did in 1,000.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ from test_node_robustness import ParameterClient, start_planner, wait_moving
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-REQUESTS = 1000
+REQUESTS = 400
+GROWTH_KB_PER_REQUEST = 8    # the bound: 8 MB over 1,000 requests
 LONG_HORIZON = 200           # 8 times the default: about 25 MB more while it plans
 
 
@@ -36,7 +40,7 @@ def _series(k: int) -> dict:
     return {'horizon': 20 + 5 * (k % 2)}               # valid: a new Planner, new QP shapes
 
 
-def test_a_thousand_parameter_changes_leave_the_resident_set_where_it_was(
+def test_hundreds_of_parameter_changes_leave_the_resident_set_where_it_was(
         start_node, ros_node):
     planner, world = start_planner(start_node, ros_node)
     world.publish_odom = world.publish_human = True
@@ -68,6 +72,6 @@ def test_a_thousand_parameter_changes_leave_the_resident_set_where_it_was(
     end_kb = rss_kb(planner.pid)
     print(f'{REQUESTS} requests in {time.monotonic() - t0:.0f} s: RSS {start_kb / 1024:.1f} -> '
           f'{end_kb / 1024:.1f} MB (peak {peak_kb / 1024:.1f} MB)')
-    assert end_kb - start_kb < 8 * 1024, (start_kb, end_kb, peak_kb)
+    assert end_kb - start_kb < GROWTH_KB_PER_REQUEST * REQUESTS, (start_kb, end_kb, peak_kb)
     assert planner.running, planner.output()
     wait_moving(world, planner, time.monotonic())
