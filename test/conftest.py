@@ -14,6 +14,7 @@ Tests marked ``ros`` are skipped, with the import error as the reason, where rcl
 from __future__ import annotations
 
 from collections.abc import Iterator
+import contextlib
 import os
 from pathlib import Path
 import subprocess
@@ -54,17 +55,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(skip)
 
 
-@pytest.fixture
-def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
-    """
-    Environment for ROS processes of one test (also applied to this pytest process).
-
-    A unique ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (no discovery
-    traffic off this host), ``ROS_LOG_DIR`` in tmp_path, and ``PYTHONPATH`` starting with the
-    repository so ``python -m legible_nav.nodes.<name>`` runs the code under test.
-    """
+@contextlib.contextmanager
+def _isolated_ros_env(log_dir: Path, monkeypatch: pytest.MonkeyPatch
+                      ) -> Iterator[dict[str, str]]:
+    """Reserve a domain and give the environment of ``ros_env``, logs under log_dir."""
     domain, fd = reserve_domain()
-    log_dir = tmp_path / 'ros_log'
+    log_dir = log_dir / 'ros_log'
     log_dir.mkdir()
     env = dict(os.environ)
     python_path = [str(REPO_ROOT)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep)
@@ -90,20 +86,15 @@ def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[st
         os.close(fd)  # releases the lock
 
 
-@pytest.fixture
-def start_node(ros_env: dict[str, str], tmp_path: Path) -> Iterator:
-    """
-    Start ``legible_nav.nodes.<name>`` processes; every one is stopped at test end.
-
-    ``start_node('recorder', '-p', 'output:=/x')`` returns a running ``NodeProcess`` whose
-    output goes to ``tmp_path/<name>-<k>.log``.
-    """
+@contextlib.contextmanager
+def _node_starter(env: dict[str, str], log_dir: Path) -> Iterator:
+    """Give ``start_node``'s start function; stop every node it started on exit."""
     started: list[NodeProcess] = []
 
     def start(name: str, *ros_args: str, module: str | None = None) -> NodeProcess:
-        log_path = tmp_path / f'{name}-{len(started)}.log'
-        process = NodeProcess(module or f'legible_nav.nodes.{name}', ros_args, env=ros_env,
-                              log_path=log_path, cwd=tmp_path)
+        log_path = log_dir / f'{name}-{len(started)}.log'
+        process = NodeProcess(module or f'legible_nav.nodes.{name}', ros_args, env=env,
+                              log_path=log_path, cwd=log_dir)
         started.append(process)
         process.start()
         return process
@@ -120,9 +111,61 @@ def start_node(ros_env: dict[str, str], tmp_path: Path) -> Iterator:
             # segments no live process holds.
             fastdds = Path(sys.executable).with_name('fastdds')
             if fastdds.exists():
-                subprocess.run([str(fastdds), 'shm', 'clean'], env=ros_env, timeout=30,
+                subprocess.run([str(fastdds), 'shm', 'clean'], env=env, timeout=30,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                check=False)
+
+
+@pytest.fixture
+def ros_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
+    """
+    Environment for ROS processes of one test (also applied to this pytest process).
+
+    A unique ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (no discovery
+    traffic off this host), ``ROS_LOG_DIR`` in tmp_path, and ``PYTHONPATH`` starting with the
+    repository so ``python -m legible_nav.nodes.<name>`` runs the code under test.
+    """
+    with _isolated_ros_env(tmp_path, monkeypatch) as env:
+        yield env
+
+
+@pytest.fixture
+def start_node(ros_env: dict[str, str], tmp_path: Path) -> Iterator:
+    """
+    Start ``legible_nav.nodes.<name>`` processes; every one is stopped at test end.
+
+    ``start_node('recorder', '-p', 'output:=/x')`` returns a running ``NodeProcess`` whose
+    output goes to ``tmp_path/<name>-<k>.log``.
+    """
+    with _node_starter(ros_env, tmp_path) as start:
+        yield start
+
+
+@pytest.fixture(scope='module')
+def module_ros_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
+    """``ros_env`` shared by the tests of one module (one domain for all of them)."""
+    with pytest.MonkeyPatch.context() as monkeypatch, \
+            _isolated_ros_env(tmp_path_factory.mktemp('module_ros'), monkeypatch) as env:
+        yield env
+
+
+@pytest.fixture(scope='module')
+def module_start_node(module_ros_env: dict[str, str],
+                      tmp_path_factory: pytest.TempPathFactory) -> Iterator:
+    """``start_node`` for nodes shared by the tests of one module: stopped at module end."""
+    with _node_starter(module_ros_env, tmp_path_factory.mktemp('module_nodes')) as start:
+        yield start
+
+
+@pytest.fixture(scope='module')
+def module_ros_node(module_ros_env: dict[str, str]) -> Iterator[RosTestNode]:
+    """``ros_node`` in the domain of ``module_ros_env``, shared by the tests of one module."""
+    node = RosTestNode('legible_nav_module_test',
+                       domain_id=int(module_ros_env['ROS_DOMAIN_ID']))
+    try:
+        yield node
+    finally:
+        node.close()
 
 
 @pytest.fixture

@@ -10,6 +10,7 @@ in one get-parameters request, dotted names nested, YAML under the node's full n
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 import re
 from typing import Any
@@ -93,23 +94,55 @@ def start_plain(start_node: Any, name: str, tmp_path: Path, *args: str) -> Any:
     return start_node(name, *extra, *args)
 
 
+@dataclass
+class PlainNode:
+    """What one node started without a params file answers over its parameter services."""
+
+    names: list[str]              # every listed parameter, sorted
+    values: list[Any]             # their rcl_interfaces ParameterValues, in one request
+    descriptors: list[Any]        # their ParameterDescriptors, in one request
+    running: bool                 # still running after it answered
+    output: str
+
+
+@pytest.fixture(scope='module')
+def plain_node(module_start_node, module_ros_node, tmp_path_factory):
+    """
+    Return name -> PlainNode: each node started once without a params file and asked once.
+
+    The tests below read the same answers, so each node starts once for all of them.
+    """
+    answers: dict[str, PlainNode] = {}
+    tmp_path = tmp_path_factory.mktemp('plain')
+
+    def ask(name: str) -> PlainNode:
+        if name not in answers:
+            node = start_plain(module_start_node, name, tmp_path)
+            client = ParameterClient(module_ros_node, f'/{name}', node)
+            names = client.names()
+            values = client.values(names)
+            descriptors = client.call('describe_parameters', names=names).descriptors
+            answers[name] = PlainNode(names, values, list(descriptors), node.running,
+                                      node.output())
+            node.stop()
+        return answers[name]
+    return ask
+
+
 @pytest.mark.parametrize('name', ['planner', 'simulator', 'recorder', 'viewer'])
 def test_get_parameters_answers_every_listed_parameter_with_a_value_of_its_type(
-        start_node, ros_node, tmp_path, name):
+        plain_node, name):
     from rcl_interfaces.msg import ParameterType
 
-    node = start_plain(start_node, name, tmp_path)
-    client = ParameterClient(ros_node, f'/{name}', node)
-    names = client.names()
+    node = plain_node(name)
+    names, values = node.names, node.values
     assert len(names) > 5, names
-    values = client.values(names)
     # One NOT_SET parameter makes rclpy answer the whole request with no values at all.
     assert len(values) == len(names), f'{len(values)} values for {len(names)} names'
-    descriptors = client.call('describe_parameters', names=names).descriptors
-    for param, value, descriptor in zip(names, values, descriptors):
+    for param, value, descriptor in zip(names, values, node.descriptors):
         assert value.type != ParameterType.PARAMETER_NOT_SET, param
         assert value.type == descriptor.type, (param, value.type, descriptor.type)
-    assert node.running, node.output()
+    assert node.running, node.output
     if name == 'planner':      # the empty arrays are typed arrays with a value: []
         got = dict(zip(names, values))
         assert got['peripheral'].type == ParameterType.PARAMETER_STRING_ARRAY
@@ -122,14 +155,13 @@ COORDINATES = {'robot_start', 'robot_goal', 'human_starts', 'human_goals', 'view
 
 @pytest.mark.parametrize('name', ['planner', 'simulator', 'recorder', 'viewer'])
 def test_every_parameter_has_a_real_description_and_each_numeric_one_its_range(
-        start_node, ros_node, tmp_path, name):
+        plain_node, name):
     from rcl_interfaces.msg import ParameterType as T
 
-    node = start_plain(start_node, name, tmp_path)
-    client = ParameterClient(ros_node, f'/{name}', node)
-    names = [n for n in client.names() if n not in RCLPY_OWN]
-    descriptors = client.call('describe_parameters', names=names).descriptors
-    for param, d in zip(names, descriptors):
+    node = plain_node(name)
+    described = [(n, d) for n, d in zip(node.names, node.descriptors) if n not in RCLPY_OWN]
+    assert described, node.names
+    for param, d in described:
         text = d.description
         assert len(text) >= 10 and len(text.split()) >= 2 and text != param, (param, text)
         assert not PLACEHOLDER.search(text), (param, text)
@@ -146,14 +178,15 @@ def test_every_parameter_has_a_real_description_and_each_numeric_one_its_range(
             assert not ranges, (param, d)
 
 
-def test_a_simulator_started_without_a_params_file_runs_the_shipped_file_values(
-        start_node, ros_node, tmp_path):
-    sim = start_plain(start_node, 'simulator', tmp_path)
-    values = ParameterClient(ros_node, '/simulator', sim).python_values()
+def test_a_simulator_started_without_a_params_file_runs_the_shipped_file_values(plain_node):
+    from rclpy.parameter import parameter_value_to_python
+
+    sim = plain_node('simulator')
+    values = {n: _plain(parameter_value_to_python(v)) for n, v in zip(sim.names, sim.values)}
     shipped = flat_params(CONFIG / 'simulator.yaml')
     assert {k: values[k] for k in shipped} == shipped
     assert values['mode'] == 'lockstep' and values['cmd_vel_stamped'] is True
-    assert sim.running, sim.output()     # its parameters were all accepted
+    assert sim.running, sim.output     # its parameters were all accepted
 
 
 def test_a_dumped_planner_parameter_file_starts_a_planner_with_the_same_values(
