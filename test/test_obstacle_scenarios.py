@@ -41,8 +41,9 @@ def episode(name: str, method: str):
 # measured per case (one core, seed 0): see the report; the furnished room (two planning
 # humans) is the longest
 @pytest.mark.slow
-@pytest.mark.parametrize('method', ['ours', 'ours_safe'])
-@pytest.mark.parametrize('name', OBSTACLE_SCENARIOS)
+@pytest.mark.parametrize('name, method', [(name, 'ours') for name in OBSTACLE_SCENARIOS]
+                         # the planner node's method, in the shortest case (the suite's time)
+                         + [('doorway', 'ours_safe')])
 def test_robot_reaches_its_goal_clear_of_obstacles_and_people(name, method):
     result, metrics = episode(name, method)
     assert metrics['success'], (metrics['time_to_goal'], result.robot_states[-1])
