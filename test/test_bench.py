@@ -123,11 +123,15 @@ def test_the_step_split_adds_up_to_the_step(short_episode):
     assert split['OSQP iterations per step'] == sum(s.iterations for s in qps)
 
 
-def test_the_full_problem_set_replays_every_scenario_file():
+def test_the_full_problem_set_replays_every_scenario_file_the_reference_can_solve():
     names = {scenario.name for scenario, *_ in problem_set(quick=False, seed=0)}
-    files = sorted((REPO_ROOT / 'config' / 'scenarios').glob('*.yaml'))
-    assert files
-    assert {load_scenario_file(path).name for path in files} <= names
+    scenarios = [load_scenario_file(path)
+                 for path in sorted((REPO_ROOT / 'config' / 'scenarios').glob('*.yaml'))]
+    straight = {s.name for s in scenarios if not (s.polygons or s.circles)}
+    assert straight and straight <= names
+    # obstacle scenarios (the reference takes straight walls only) are the obstacle cases'
+    assert not {s.name for s in scenarios if s.polygons or s.circles} & names
+    assert {'doorway', 'furnished_room'} <= {s.name for s in scenarios} - straight
     quick = {scenario.name for scenario, *_ in problem_set(quick=True, seed=0)}
     assert all(name.startswith('head-on') for name in quick)
 

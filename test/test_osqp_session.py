@@ -154,14 +154,16 @@ def test_a_failed_solve_sets_osqp_up_afresh(monkeypatch, shortcut):
     failed = qp.solve(X0, GOAL, first.states, first.controls, others(), WALLS, budget=-1.0,
                       budget_lin=first.states, budget_multiplier=2.0)
     assert failed.status == 'primal infeasible'
-    assert calls.counts['setup'] == 1 and not qp.session.ready
+    # the walls are hard at first: the retry with their slack free sets up afresh, and
+    # fails too (the budget, not a wall, is what cannot hold)
+    assert calls.counts['setup'] == 2 and not qp.session.ready
     again = qp.solve(X0, GOAL, first.states, first.controls, others(), WALLS, budget=60.0,
                      budget_lin=first.states, budget_multiplier=2.0)
-    assert calls.counts['setup'] == 2 and qp.session.ready
+    assert calls.counts['setup'] == 3 and qp.session.ready
     # the answer of a new QP solving the same data cold: nothing of the failure is left
     cold = follower_qp().solve(X0, GOAL, first.states, first.controls, others(), WALLS,
                                budget=60.0, budget_lin=first.states, budget_multiplier=2.0)
-    assert calls.counts['setup'] == 3
+    assert calls.counts['setup'] == 4
     assert_same_bits([record(again)], [record(cold)])
 
 

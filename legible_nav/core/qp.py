@@ -23,7 +23,6 @@ import math
 from typing import Sequence
 
 from legible_nav.core import dynamics
-from legible_nav.core.datatypes import SOLVED_STATUSES
 from legible_nav.core.inconvenience import convenience_hessian
 from legible_nav.core.osqp_session import OSQP_INF, OSQPAnswer, OSQPSession
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
@@ -39,8 +38,13 @@ import numpy as np
 # dominates OSQP's cost scaling and makes every solve several times slower, even when the
 # budget is inactive (docs/performance.md).
 BUDGET_SLACK_PENALTY = 1e4
-# The curvature of the wall slack's cost (its penalty is the linear wall_slack_weight).
-WALL_SLACK_CURVATURE = 1.0
+# The curvature of the wall slack's cost (its penalty is the linear wall_slack_weight): it
+# splits a violation between contradictory walls evenly; the slack is free only when the
+# hard rows fail, so it never weighs in OSQP's scaling of an ordinary solve.
+WALL_SLACK_CURVATURE = 1e3
+# The failures a hard wall row can cause (not a Ctrl-C, not non-finite data).
+WALLS_MAY_NOT_HOLD = ('primal infeasible', 'primal infeasible inaccurate',
+                      'maximum iterations reached')
 _NO_OTHERS = np.zeros((0, 0, 2))
 
 
@@ -206,7 +210,7 @@ class TrajectoryQP:
         if not math.isfinite(float(self._buffer.sum()) + lam):
             return _refused(self.layout, x0, 'non-finite problem data')
         answer = self._run_osqp(px, lam, lin_states, lin_key)
-        if self.W and answer.status not in SOLVED_STATUSES:
+        if self.W and answer.status in WALLS_MAY_NOT_HOLD:
             # The wall and obstacle rows are hard at first: their slack's penalty would
             # dominate OSQP's cost scaling in every solve (docs/performance.md). Only when
             # they cannot all hold does the slack take up the excess (exact penalty).
@@ -512,8 +516,8 @@ def _cost_values(layout: QPLayout, entries: Entries, c: AgentCost, dt: float,
     if layout.shape.n_others:
         diag[var.collision_slack:var.wall_slack] = 2 * np.tile(disc, layout.shape.n_others)
     if layout.shape.n_walls:
-        # the slack's penalty is linear (exact): a curvature of wall_slack_weight would
-        # dominate OSQP's scaling like its linear part did (TrajectoryQP._soft_walls)
+        # the slack's penalty is linear (exact), with a moderate curvature
+        # (TrajectoryQP._soft_walls)
         diag[var.wall_slack:var.budget_slack] = 2 * WALL_SLACK_CURVATURE
     p_base = np.zeros(entries.count)
     p_base[entries.blocks['diag']] = diag
