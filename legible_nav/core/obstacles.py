@@ -257,37 +257,53 @@ class StaticObstacles:
             hit |= ((d1 * d2 <= 0) & (d3 * d4 <= 0) & ~((d1 == 0) & (d2 == 0))).any(axis=1)
         return hit
 
-    def halfplanes(self, positions: np.ndarray, start: np.ndarray, clearance: float,
-                   n_rows: int, reach: float) -> np.ndarray:
+    def halfplanes(self, positions: np.ndarray, start: np.ndarray,
+                   clearance: float | np.ndarray, n_rows: int, reach: float | np.ndarray
+                   ) -> np.ndarray:
         """
         Return (n_rows, T, 3) rows [nx, ny, b] meaning n . p_t >= b for the steps' positions.
 
         positions (T, 2): the linearisation points of steps 1..T; start (2,): where the
         agent is now (step 0). Rows keep ``clearance`` from the surfaces within ``reach``
-        of their linearisation point; unused rows are inactive (0 . p >= -inf).
+        of their linearisation point; unused rows are inactive (0 . p >= -inf). For B
+        agents at once: positions (B, T, 2), start (B, 2), clearance and reach scalars or
+        (B,); the rows are then (B, n_rows, T, 3).
         """
-        positions = np.asarray(positions, float).reshape(-1, 2)
-        n_steps = len(positions)
-        rows = np.zeros((n_rows, n_steps, 3))
+        pos = np.asarray(positions, float)
+        single = pos.ndim == 2
+        pos = pos.reshape(-1, pos.shape[-2], 2)
+        n_agents, n_steps = pos.shape[:2]
+        rows = np.zeros((n_rows, n_agents * n_steps, 3))
         rows[..., 2] = INACTIVE_BOUND
-        if not len(self) or n_rows == 0:
-            return rows
-        near = self._near(positions)
-        before = np.vstack([np.asarray(start, float)[None, :2], positions[:-1]])
+        if len(self) and n_rows:
+            self._write_halfplanes(rows, pos, np.asarray(start, float).reshape(n_agents, 2),
+                                   np.repeat(np.broadcast_to(clearance, (n_agents,)), n_steps),
+                                   np.repeat(np.broadcast_to(reach, (n_agents,)), n_steps))
+        rows = rows.reshape(n_rows, n_agents, n_steps, 3)
+        return rows[:, 0] if single else rows.transpose(1, 0, 2, 3)
+
+    def _write_halfplanes(self, rows: np.ndarray, pos: np.ndarray, starts: np.ndarray,
+                          clearance: np.ndarray, reach: np.ndarray) -> None:
+        """Write the rows (n_rows, B T, 3) of B agents' positions (B, T, 2) (halfplanes)."""
+        flat = pos.reshape(-1, 2)
+        near = self._near(flat)
+        before = np.concatenate([starts[:, None], pos[:, :-1]], axis=1)
+        flat_before = before.reshape(-1, 2)
         # a path segment can only cross an obstacle nearer to its end than its length
-        step = np.hypot(*(positions - before).T)
+        step = np.hypot(*(flat - flat_before).T)
         if np.any(near.dist.min(axis=1) <= step + CROSSING_GAP):
-            crossing = np.flatnonzero(self.crossed(before, positions, near.idx))
-            if len(crossing):
+            crossing = self.crossed(flat_before, flat, near.idx).reshape(pos.shape[:2])
+            if crossing.any():
                 # from the first step whose path crosses an obstacle on, the rows are
                 # those of the last step before it: on the side the agent is on
-                first = int(crossing[0])
-                positions = positions.copy()
-                positions[first:] = before[first]
-                near = self._near(positions)
-        dist = np.where(near.dist <= reach, near.dist, np.inf)
+                pos = pos.copy()
+                for agent in np.flatnonzero(crossing.any(axis=1)):
+                    first = int(np.argmax(crossing[agent]))
+                    pos[agent, first:] = before[agent, first]
+                near = self._near(pos.reshape(-1, 2))
+        dist = np.where(near.dist <= reach[:, None], near.dist, np.inf)
         if not np.isfinite(dist).any():
-            return rows
+            return
         nx, ny = near.nx, near.ny
         bound = nx * near.sx + ny * near.sy
         # covers[t, i, j]: candidate j lies behind candidate i's plane, so i's row keeps the
@@ -295,8 +311,8 @@ class StaticObstacles:
         # at every SCP iteration)
         covers = nx[:, :, None] * near.sx[:, None, :] + ny[:, :, None] * near.sy[:, None, :] \
             <= bound[:, :, None] + 1e-9
-        steps = np.arange(n_steps)
-        for k in range(n_rows):
+        steps = np.arange(len(dist))
+        for k in range(len(rows)):
             pick = np.argmin(dist, axis=1)
             active = dist[steps, pick] < np.inf
             if not active.any():
@@ -304,9 +320,8 @@ class StaticObstacles:
             on, chosen = steps[active], pick[active]
             rows[k, on, 0] = nx[on, chosen]
             rows[k, on, 1] = ny[on, chosen]
-            rows[k, on, 2] = bound[on, chosen] + clearance
+            rows[k, on, 2] = bound[on, chosen] + clearance[on]
             dist[on] = np.where(covers[on, chosen], np.inf, dist[on])
-        return rows
 
     def ray_cast(self, origin: np.ndarray, angles: np.ndarray, max_range: float,
                  discs: np.ndarray | None = None) -> np.ndarray:
@@ -398,6 +413,35 @@ def rows_at(walls: np.ndarray | StaticRows, lin_states: np.ndarray) -> np.ndarra
     return walls.at(lin_states) if isinstance(walls, StaticRows) else walls
 
 
+def rows_at_many(walls: Sequence[np.ndarray | StaticRows], lin_states: np.ndarray
+                 ) -> list[np.ndarray]:
+    """
+    Return ``rows_at`` of each agent (lin_states (B, N+1, 4)), the obstacle rows in one call.
+
+    Agents whose StaticRows share their obstacles and row count (the ideal problems side by
+    side) have their rows built together: one query of the geometry instead of one each.
+    """
+    out: list[np.ndarray | None] = [None] * len(walls)
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, w in enumerate(walls):
+        if isinstance(w, StaticRows) and w.n_rows and len(w.obstacles):
+            groups.setdefault((id(w.obstacles), w.n_rows), []).append(i)
+        else:
+            out[i] = rows_at(w, lin_states[i])
+    for members in groups.values():
+        rows = [walls[i] for i in members]
+        positions = lin_states[members, :, :2]
+        found = rows[0].obstacles.halfplanes(
+            positions[:, 1:], positions[:, 0], np.array([r.clearance for r in rows]),
+            rows[0].n_rows, np.array([r.reach + r.clearance for r in rows]))
+        n_steps = positions.shape[1] - 1
+        for r, i, agent_rows, agent_positions in zip(rows, members, found, positions):
+            walls_i = np.broadcast_to(r.walls[:, None, :], (len(r.walls), n_steps, 3))
+            out[i] = np.concatenate([walls_i, agent_rows])
+            r._last[:] = [agent_positions.copy(), out[i]]
+    return out
+
+
 def _slices(counts: Sequence[int]) -> list[slice]:
     """Return consecutive slices of the given lengths."""
     ends = np.cumsum(counts, dtype=int)
@@ -437,4 +481,4 @@ NO_OBSTACLES = StaticObstacles()
 
 
 __all__ = ['Candidates', 'CROSSING_GAP', 'NO_OBSTACLES', 'StaticObstacles', 'StaticRows',
-           'inside_polygon', 'polygon_edges', 'rows_at']
+           'inside_polygon', 'polygon_edges', 'rows_at', 'rows_at_many']

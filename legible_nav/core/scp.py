@@ -19,7 +19,7 @@ from typing import Sequence
 from legible_nav.core import dynamics
 from legible_nav.core.datatypes import QPStat, SOLVED_STATUSES
 from legible_nav.core.inconvenience import convenience, goal_vector
-from legible_nav.core.obstacles import rows_at, StaticRows
+from legible_nav.core.obstacles import rows_at, rows_at_many, StaticRows
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
 from legible_nav.core.qp import QPSolution, TrajectoryQP
 from legible_nav.core.qp_layout import QPShape
@@ -210,8 +210,7 @@ class SideBySideIdeals:
         for _ in range(self.iterations):
             if per_step:
                 rows = np.stack([np.broadcast_to(r[:, None], (len(r), self.horizon, 3))
-                                 if r.ndim == 2 else r
-                                 for r in (rows_at(w, s) for w, s in zip(walls, states))])
+                                 if r.ndim == 2 else r for r in rows_at_many(walls, states)])
             states, controls, sols = qp.solve_blocks(x0, goals, states, controls, rows)
             _record(log, label, 'ideal', sols[0])    # (status and counts are the QP's)
             if sols[0].status not in SOLVED_STATUSES:
