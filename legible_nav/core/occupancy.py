@@ -50,6 +50,13 @@ def _placed(local: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
     return local @ np.array([[c, s], [-s, c]]) + np.array(pose[:2])
 
 
+def placed_points(points: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
+    """Return points (P, 3) [x, y, radius] of a frame at ``pose``, in its parent frame."""
+    out = np.array(points, float).reshape(-1, 3)
+    out[:, :2] = _placed(out[:, :2], pose)
+    return out
+
+
 def thin_points(points: np.ndarray, spacing: float = POINT_SPACING) -> np.ndarray:
     """Return the first point (in order) in each spacing x spacing square that has one."""
     if len(points) < 2:
@@ -158,4 +165,5 @@ def within_any(points: np.ndarray, centres: np.ndarray, radius: float) -> np.nda
 
 
 __all__ = ['GridPoints', 'MAX_GRID_CELLS', 'MAX_GRID_POINTS', 'POINT_SPACING', 'boundary_cells',
-           'compose', 'grid_points', 'laser_points', 'pool_factor', 'thin_points', 'within_any']
+           'compose', 'grid_points', 'laser_points', 'placed_points', 'pool_factor', 'thin_points',
+           'within_any']

@@ -52,7 +52,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from legible_nav.core.datatypes import Observation, PlanResult
 from legible_nav.core.obstacles import StaticObstacles
-from legible_nav.core.occupancy import compose, grid_points, laser_points, within_any
+from legible_nav.core.occupancy import grid_points, laser_points, placed_points, within_any
 from legible_nav.core.params import METHODS, PlannerParams
 from legible_nav.core.planner import goal_blocked, Planner
 from legible_nav.core.route import RouteFollower
@@ -295,6 +295,8 @@ class ObstacleInputs:
     def __init__(self) -> None:
         self.scan_points: np.ndarray | None = None     # (P, 3) of the latest scan
         self.scan_received: int | None = None          # node clock, ns
+        # the latest scan in the robot frame while it waits for odometry of its stamp
+        self.scan_waiting: tuple[np.ndarray, int] | None = None
         self.costmap_points = np.zeros((0, 3))         # (P, 3) of the latest costmap
         self.costmap_key: tuple | None = None          # stamp and geometry of its message
         self.costmap_cells: np.ndarray | None = None   # its cells (to tell a repeat)
@@ -524,6 +526,9 @@ class PlannerCore:
         if state is None:
             return
         self.inputs.set_odometry(state, conv.stamp_to_ns(msg.header.stamp), self._now_ns())
+        waiting = self.static.scan_waiting
+        if waiting is not None and self.inputs.odom_stamp >= waiting[1]:
+            self._place_scan()
         self._on_input()
 
     def _on_goal(self, msg: PoseStamped) -> None:
@@ -586,11 +591,15 @@ class PlannerCore:
                                                      f'{beams} beams (all NaN or -inf)'))
             return
         # The robot's pose at the scan's stamp needs TF (odom -> base_link then); the
-        # latest odometry stands in for it: it is at most one odometry period older or
-        # newer than the scan, a few centimetres at walking speeds.
-        pose = compose((float(robot[0]), float(robot[1]), float(robot[2])), on_robot)
+        # odometry stands in for it: the latest, or if that is older than the scan, the
+        # first at or after the scan's stamp (in lockstep a state's scan comes just before
+        # its odometry), a few centimetres at walking speeds either way.
         points = laser_points(scan.ranges, scan.angle_min, scan.angle_increment,
-                              scan.range_min, scan.range_max, pose)
+                              scan.range_min, scan.range_max, on_robot)
+        stamp = conv.stamp_to_ns(msg.header.stamp)
+        self.static.scan_waiting = (points, stamp)
+        if self.inputs.odom_stamp is None or self.inputs.odom_stamp >= stamp:
+            self._place_scan()
         if beams > MAX_SCAN_BEAMS:
             self._warn('scan beams', f'scan has {beams} beams (more than {MAX_SCAN_BEAMS}): '
                                      f'its points are thinned to {len(points)}')
@@ -598,8 +607,15 @@ class PlannerCore:
             self._warn('scan empty', f'scan: none of its {beams} beams has a reading within '
                                      f'[{scan.range_min:g}, {scan.range_max:g}] m (NaN, inf '
                                      f'or out of range): no obstacle from this scan')
-        self.static.scan_points = points
         self.static.scan_received = self._now_ns()
+
+    def _place_scan(self) -> None:
+        """Place the waiting scan's points in the world with the robot's odometry pose."""
+        robot = self.inputs.robot_state
+        local, _ = self.static.scan_waiting
+        self.static.scan_points = placed_points(
+            local, (float(robot[0]), float(robot[1]), float(robot[2])))
+        self.static.scan_waiting = None
 
     def _on_costmap(self, msg: OccupancyGrid) -> None:
         grid = self._converted('costmap', conv.grid_data, msg, self.settings.frame_id)
@@ -750,6 +766,8 @@ class PlannerCore:
         is not older than scan_timeout.
         """
         static, settings = self.static, self.settings
+        if static.scan_waiting is not None:
+            self._place_scan()      # no odometry of its stamp came: the latest stands in
         parts = [self.file_points, static.costmap_points]
         age = static.scan_age(self._now_ns())
         if age is not None and age > settings.scan_timeout:
