@@ -79,9 +79,10 @@ def test_laser_readings_outside_the_range_nan_and_inf_make_no_point():
 def test_laser_points_are_placed_with_the_scanner_pose_in_the_world():
     robot = (2.0, 1.0, math.pi / 2)
     scanner = (0.3, 0.0, math.pi)            # 0.3 m ahead of the centre, looking back
-    pose = occupancy.compose(robot, scanner)
-    np.testing.assert_allclose(pose, (2.0, 1.3, 1.5 * math.pi), atol=1e-12)
-    points = occupancy.laser_points(np.array([1.0]), 0.0, 0.1, 0.0, 5.0, pose)
+    # as the planner node does: the returns in the robot frame, then placed with its pose
+    on_robot = occupancy.laser_points(np.array([1.0]), 0.0, 0.1, 0.0, 5.0, scanner)
+    np.testing.assert_allclose(on_robot, [[-0.7, 0.0, 0.0]], atol=1e-12)
+    points = occupancy.placed_points(on_robot, robot)
     np.testing.assert_allclose(points, [[2.0, 0.3, 0.0]], atol=1e-12)   # 1 m behind: -y
 
 

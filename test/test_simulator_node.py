@@ -152,6 +152,7 @@ def test_lockstep_steps_once_per_matching_stamped_command(start_node, ros_node, 
 def test_lockstep_publishes_the_scan_of_each_state_and_latches_the_costmap_and_route(
         start_node, ros_node):
     from legible_nav.core.obstacles import StaticObstacles
+    from legible_nav.core.occupancy import placed_points
     from legible_nav.nodes import conversions as conv
     from legible_nav.nodes import obstacle_messages as obstacle_msgs
     from legible_nav.sim.scenarios import parse_scenario
@@ -205,10 +206,10 @@ def test_lockstep_publishes_the_scan_of_each_state_and_latches_the_costmap_and_r
         # Each return, placed with the state of its stamp, is on an obstacle or the person.
         x, y, yaw, _ = robot[stamp]
         local = obstacle_msgs.scan_points(msg)
-        c, s = np.cos(yaw), np.sin(yaw)
-        points = local @ np.array([[c, s], [-s, c]]) + [x, y]
+        points = placed_points(np.column_stack([local, np.zeros(len(local))]),
+                               (x, y, yaw))[:, :2]
         # (unsigned: a return just inside a polygon is on its surface too)
-        on_obstacle = np.abs(obstacles.candidates(points).distance).min(axis=1) < 1e-4
+        on_obstacle = np.abs(obstacles.distance(points)) < 1e-4
         on_person = np.abs(np.hypot(*(points - human[stamp][:2]).T) - 0.5) < 1e-4
         assert np.all(on_obstacle | on_person), (stamp, points[~(on_obstacle | on_person)])
         assert np.count_nonzero(on_person) >= 5 and np.count_nonzero(on_obstacle) >= 30

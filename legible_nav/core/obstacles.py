@@ -95,15 +95,6 @@ def _nearest_on_segments(positions: np.ndarray, edges: np.ndarray
     return nearest, np.sqrt(np.einsum('tsk,tsk->ts', offset, offset))
 
 
-@dataclass(frozen=True)
-class Candidates:
-    """Surface points near positions: where (T, C, 2), outward normals, signed distances."""
-
-    surface: np.ndarray       # (T, C, 2)
-    normal: np.ndarray        # (T, C, 2) unit, from the surface towards the position
-    distance: np.ndarray      # (T, C) from the position to the surface (< 0: inside)
-
-
 class _Near(NamedTuple):
     """Candidates as (T, C) arrays: surface x, y, normal x, y, signed distance; point ids."""
 
@@ -141,13 +132,6 @@ class StaticObstacles:
     def __len__(self) -> int:
         """Count the points and polygons."""
         return len(self.points) + len(self.polygons)
-
-    def shifted(self, origin: np.ndarray) -> StaticObstacles:
-        """Return the same obstacles in coordinates with ``origin`` at zero."""
-        o = np.asarray(origin, float)[:2]
-        points = self.points.copy()
-        points[:, :2] -= o
-        return StaticObstacles(points, tuple(p - o for p in self.polygons))
 
     def within(self, center: np.ndarray, reach: float) -> StaticObstacles:
         """Return the points within reach of center and the polygons with an edge within it."""
@@ -213,12 +197,6 @@ class StaticObstacles:
                     nx[inside, own] *= -1.0
                     ny[inside, own] *= -1.0
         return _Near(sx, sy, nx, ny, dist, idx)
-
-    def candidates(self, positions: np.ndarray) -> Candidates:
-        """Return the nearest surface points to each of positions (T, 2): points and edges."""
-        near = self._near(np.asarray(positions, float).reshape(-1, 2))
-        return Candidates(np.stack([near.sx, near.sy], -1), np.stack([near.nx, near.ny], -1),
-                          near.dist)
 
     def distance(self, positions: np.ndarray) -> np.ndarray:
         """Return (T,) distances from positions (T, 2) to the nearest surface (< 0 inside)."""
@@ -480,5 +458,5 @@ def _unit_into(ox: np.ndarray, oy: np.ndarray, length: np.ndarray, nx: np.ndarra
 NO_OBSTACLES = StaticObstacles()
 
 
-__all__ = ['Candidates', 'CROSSING_GAP', 'NO_OBSTACLES', 'StaticObstacles', 'StaticRows',
+__all__ = ['CROSSING_GAP', 'NO_OBSTACLES', 'StaticObstacles', 'StaticRows',
            'inside_polygon', 'polygon_edges', 'rows_at', 'rows_at_many']

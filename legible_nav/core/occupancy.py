@@ -36,14 +36,6 @@ MAX_GRID_POINTS = 100_000
 POINT_SPACING = 0.05
 
 
-def compose(outer: tuple[float, float, float], inner: tuple[float, float, float]
-            ) -> tuple[float, float, float]:
-    """Return the pose (x, y, yaw) of ``inner`` (given in ``outer``'s frame) in outer's parent."""
-    x, y, yaw = outer
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (x + c * inner[0] - s * inner[1], y + s * inner[0] + c * inner[1], yaw + inner[2])
-
-
 def _placed(local: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
     """Return the points local (P, 2) of a frame whose pose is ``pose``, in its parent frame."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -165,5 +157,5 @@ def within_any(points: np.ndarray, centres: np.ndarray, radius: float) -> np.nda
 
 
 __all__ = ['GridPoints', 'MAX_GRID_CELLS', 'MAX_GRID_POINTS', 'POINT_SPACING', 'boundary_cells',
-           'compose', 'grid_points', 'laser_points', 'placed_points', 'pool_factor', 'thin_points',
+           'grid_points', 'laser_points', 'placed_points', 'pool_factor', 'thin_points',
            'within_any']
