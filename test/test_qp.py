@@ -267,3 +267,24 @@ def test_side_by_side_ideals_give_up_on_bad_data_so_each_agent_is_solved_alone()
     together = SideBySideIdeals([AgentCost()] * 2, LIMITS, N, DT, SolverSettings(), 1e4)
     assert together.solve(['robot', 'human'], x0, goals, walls, guesses, log) is None
     assert [s.status for s in log.stats] == ['non-finite problem data']
+
+
+def test_wall_rows_are_hard_without_slack_and_a_soft_twin_takes_walls_that_cannot_hold():
+    """A walled QP has no slack variables; only a failed hard solve brings in the slack."""
+    qp = TrajectoryQP(QPShape(N, 0, 2, False), AgentCost(), LIMITS, DT, SolverSettings(), 1e4)
+    assert qp.n == 4 * N                              # states only: no wall slack
+    x0 = np.array([0.0, 0.0, 0.0, 0.5])
+    goal = np.array([5.0, 0.0, 0.0])
+    guess = straight_line_guess(x0, goal, N, DT)
+    no_others = np.zeros((0, N + 1, 2))
+    apart = np.array([[0.0, 1.0, -1.0], [0.0, -1.0, -1.0]])          # -1 <= y <= 1
+    sol = qp.solve(x0, goal, guess.states, guess.controls, no_others, apart)
+    assert sol.status == 'solved' and qp._soft_twin is None
+    assert not sol.wall_slack.any()
+    contradictory = np.array([[0.0, 1.0, 0.5], [0.0, -1.0, 0.5]])    # y >= 0.5 and y <= -0.5
+    sol = qp.solve(x0, goal, guess.states, guess.controls, no_others, contradictory)
+    assert sol.status == 'solved' and qp._soft_twin is not None
+    assert qp._soft_twin.n == 4 * N + 2 * N
+    # the violation split evenly between the two walls
+    np.testing.assert_allclose(sol.wall_slack[:, -1], 0.5, atol=0.02)
+    assert np.abs(sol.states[1:, 1]).max() < 0.02

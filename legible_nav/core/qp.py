@@ -18,6 +18,7 @@ OSQP needs fewer and cheaper iterations on it (docs/performance.md).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import math
 from typing import Sequence
@@ -39,8 +40,8 @@ import numpy as np
 # budget is inactive (docs/performance.md).
 BUDGET_SLACK_PENALTY = 1e4
 # The curvature of the wall slack's cost (its penalty is the linear wall_slack_weight): it
-# splits a violation between contradictory walls evenly; the slack is free only when the
-# hard rows fail, so it never weighs in OSQP's scaling of an ordinary solve.
+# splits a violation between contradictory walls evenly. Only the soft twin of a QP has the
+# slack, so it never weighs in OSQP's scaling of an ordinary solve.
 WALL_SLACK_CURVATURE = 1e3
 # The failures a hard wall row can cause (not a Ctrl-C, not non-finite data).
 WALLS_MAY_NOT_HOLD = ('primal infeasible', 'primal infeasible inaccurate',
@@ -119,6 +120,8 @@ class TrajectoryQP:
         self._last_lin: np.ndarray | None = None
         self._last_states: np.ndarray | None = None
         self._last_z: np.ndarray | None = None
+        # the same QP with wall slack, for when the hard wall rows cannot all hold
+        self._soft_twin: TrajectoryQP | None = None
 
     def _build_cost_values(self, wall_slack_weight: float) -> None:
         """Cost values that never change for these agents and shape: P, q's factors."""
@@ -210,25 +213,29 @@ class TrajectoryQP:
         if not math.isfinite(float(self._buffer.sum()) + lam):
             return _refused(self.layout, x0, 'non-finite problem data')
         answer = self._run_osqp(px, lam, lin_states, lin_key)
-        if self.W and answer.status in WALLS_MAY_NOT_HOLD:
-            # The wall and obstacle rows are hard at first: their slack's penalty would
-            # dominate OSQP's cost scaling in every solve (docs/performance.md). Only when
-            # they cannot all hold does the slack take up the excess (exact penalty).
-            self._soft_walls(True)
-            failed = answer
-            answer = self._run_osqp(px, lam, lin_states, lin_key)
-            answer = answer._replace(iterations=answer.iterations + failed.iterations,
-                                     solve_ms=answer.solve_ms + failed.solve_ms)
-            self._soft_walls(False)
-        result = self._unpack(answer, x0, position_steps)
+        if self.W and not self.shape.soft_walls and answer.status in WALLS_MAY_NOT_HOLD:
+            # The wall and obstacle rows are hard, with no slack variables: a slack's penalty
+            # would dominate OSQP's cost scaling, and its W N variables and rows would cost
+            # every solve (docs/performance.md). Only when the rows cannot all hold does
+            # the soft twin let slack take up the excess (exact penalty).
+            result = self._soft().\
+                _solve(x0, goal, lin_states, lin_controls, others, walls, budget, budget_lin,
+                       budget_multiplier, soft_budget, lin_key, single, radii)
+            for sol in result[2]:
+                sol.iterations += answer.iterations
+                sol.solve_ms += answer.solve_ms
+        else:
+            result = self._unpack(answer, x0, position_steps)
         self._last_states = result[2][0].states if single else result[0]
         return result
 
-    def _soft_walls(self, soft: bool) -> None:
-        """Let the wall rows' slack take values (at its penalty), or fix it at zero."""
-        rows, var = self.layout.rows, self.layout.variables
-        self.hi2[:, rows.wall_slack:rows.budget] = OSQP_INF if soft else 0.0
-        self.q2[:, var.wall_slack:var.budget_slack] = self.wall_slack_weight if soft else 0.0
+    def _soft(self) -> TrajectoryQP:
+        """Return the soft twin: this QP with a slack on every wall row (built once)."""
+        if self._soft_twin is None:
+            self._soft_twin = TrajectoryQP(
+                dataclasses.replace(self.shape, soft_walls=True), self.costs, self.limits,
+                self.dt, self.session.settings, self.wall_slack_weight)
+        return self._soft_twin
 
     # --------------------------------------------------------- value writers
     def _write_dynamics(self, lin_states: np.ndarray, lin_controls: np.ndarray
@@ -442,11 +449,18 @@ def _solutions(layout: QPLayout, states: np.ndarray, controls: np.ndarray, z: np
                solve_ms: float) -> list[QPSolution]:
     """Return each block's solution (views of states, controls and z (B, n1))."""
     var, shape = layout.variables, layout.shape
+    walls = (shape.n_walls, shape.horizon)
+
+    def wall_slack(b: int) -> np.ndarray:
+        # (hard walls have no slack: zero)
+        if shape.soft_walls:
+            return z[b, var.wall_slack:var.budget_slack].reshape(walls)
+        return np.zeros(walls)
+
     return [QPSolution(states=states[b], controls=controls[b],
                        collision_slack=z[b, var.collision_slack:var.wall_slack].reshape(
                            shape.n_others, shape.horizon),
-                       wall_slack=z[b, var.wall_slack:var.budget_slack].reshape(
-                           shape.n_walls, shape.horizon),
+                       wall_slack=wall_slack(b),
                        budget_slack=budget_slack, budget_dual=dual, status=status,
                        iterations=iterations, solve_ms=solve_ms)
             for b in range(len(states))]
@@ -515,9 +529,8 @@ def _cost_values(layout: QPLayout, entries: Entries, c: AgentCost, dt: float,
     disc = c.slack_weight * c.slack_discount ** np.arange(1, n_steps + 1)
     if layout.shape.n_others:
         diag[var.collision_slack:var.wall_slack] = 2 * np.tile(disc, layout.shape.n_others)
-    if layout.shape.n_walls:
+    if layout.shape.n_walls and layout.shape.soft_walls:
         # the slack's penalty is linear (exact), with a moderate curvature
-        # (TrajectoryQP._soft_walls)
         diag[var.wall_slack:var.budget_slack] = 2 * WALL_SLACK_CURVATURE
     p_base = np.zeros(entries.count)
     p_base[entries.blocks['diag']] = diag
@@ -543,13 +556,13 @@ def _constant_bounds(layout: QPLayout, limits: Limits, dt: float, wall_slack_wei
     lo[rows.control_box:rows.speed] = np.tile(-u_step, shape.horizon)
     hi[rows.control_box:rows.speed] = np.tile(u_step, shape.horizon)
     lo[rows.collision_slack:rows.wall] = 0.0
-    lo[rows.wall_slack:rows.budget] = 0.0
-    hi[rows.wall_slack:rows.budget] = 0.0         # hard walls first (TrajectoryQP._soft_walls)
+    lo[rows.wall_slack:rows.budget] = 0.0         # (soft walls only: else no such rows)
     if shape.budget:
         lo[rows.budget + 1] = 0.0
     q = np.zeros(var.count)
     if shape.n_others and collision_slack_penalty > 0.0:
         q[var.collision_slack:var.wall_slack] = collision_slack_penalty
+    q[var.wall_slack:var.budget_slack] = wall_slack_weight
     if shape.budget:
         q[var.budget_slack] = BUDGET_SLACK_PENALTY
     return lo, hi, q, u_step

@@ -32,6 +32,9 @@ class QPShape:
     # Agents whose independent problems (no other agents, no budget: the ideal problems) are
     # solved side by side as one block-diagonal QP.
     blocks: int = 1
+    # Wall rows with a slack each (at an exact penalty). Without, the rows are hard and the
+    # QP has W N fewer variables and rows (TrajectoryQP solves hard first).
+    soft_walls: bool = False
 
 
 @dataclass(frozen=True)
@@ -40,7 +43,7 @@ class Variables:
 
     states: int             # x_1..x_N, four per step
     collision_slack: int    # eps, M N (agent by agent)
-    wall_slack: int         # W N (wall by wall)
+    wall_slack: int         # W N (wall by wall), only with soft walls
     budget_slack: int       # one, with a budget
     count: int
 
@@ -55,7 +58,7 @@ class Rows:
     collision: int          # M N
     collision_slack: int    # eps >= 0 (only with ``QPLayout.collision_slack_rows``)
     wall: int               # W N
-    wall_slack: int         # wall slack >= 0
+    wall_slack: int         # wall slack >= 0 (the end of the wall rows)
     budget: int             # the budget row, then budget slack >= 0
     count: int
 
@@ -77,9 +80,10 @@ class QPLayout:
            collision_slack_penalty: float = 0.0) -> QPLayout:
         """Lay out one block of ``shape`` for a collision slack of that weight and penalty."""
         n_steps, m_oth, w_walls = shape.horizon, shape.n_others, shape.n_walls
+        w_slack = w_walls if shape.soft_walls else 0
         collision_slack = 4 * n_steps
         wall_slack = collision_slack + m_oth * n_steps
-        budget_slack = wall_slack + w_walls * n_steps
+        budget_slack = wall_slack + w_slack * n_steps
         variables = Variables(0, collision_slack, wall_slack, budget_slack,
                               budget_slack + (1 if shape.budget else 0))
         slack_rows = collision_slack_weight <= 0.0 or collision_slack_penalty > 0.0
@@ -87,7 +91,7 @@ class QPLayout:
         eps_rows = collision + m_oth * n_steps
         wall = eps_rows + (m_oth * n_steps if slack_rows else 0)
         wall_slack_rows = wall + w_walls * n_steps
-        budget = wall_slack_rows + w_walls * n_steps
+        budget = wall_slack_rows + w_slack * n_steps
         rows = Rows(0, 2 * n_steps, 4 * n_steps, collision, eps_rows, wall, wall_slack_rows,
                     budget, budget + (2 if shape.budget else 0))
         return cls(shape, variables, rows, slack_rows)
@@ -210,10 +214,12 @@ def constraint_entries(layout: QPLayout) -> Entries:
         if layout.collision_slack_rows:
             ent.add('e_I', rows.collision_slack + np.arange(m_oth * n_steps),
                     var.collision_slack + np.arange(m_oth * n_steps))
-    if w_walls:
+    if w_walls and shape.soft_walls:
         _add_position_rows(ent, layout, 'wall', rows.wall, var.wall_slack, w_walls)
         ent.add('s_I', rows.wall_slack + np.arange(w_walls * n_steps),
                 var.wall_slack + np.arange(w_walls * n_steps))
+    elif w_walls:
+        _add_position_rows(ent, layout, 'wall', rows.wall, None, w_walls)
     if shape.budget:
         cols = np.concatenate([
             np.stack([col(steps, 0), col(steps, 1), col(steps, V)], axis=-1).ravel(),
@@ -224,13 +230,19 @@ def constraint_entries(layout: QPLayout) -> Entries:
 
 
 def _add_position_rows(ent: Entries, layout: QPLayout, name: str, first_row: int,
-                       first_slack: int, count: int) -> None:
-    """Add rows (k, t), k < count, on (px_t, py_t, slack (k, t)): collision and wall rows."""
+                       first_slack: int | None, count: int) -> None:
+    """
+    Add rows (k, t), k < count, on (px_t, py_t, slack (k, t)): collision and wall rows.
+
+    Without ``first_slack`` (hard rows) on (px_t, py_t) only.
+    """
     n_steps, col = layout.shape.horizon, layout.state_column
     kk, tt = np.meshgrid(np.arange(count), np.arange(1, n_steps + 1), indexing='ij')
     row = first_row + kk * n_steps + tt - 1
-    cols = np.stack([col(tt, 0), col(tt, 1), first_slack + kk * n_steps + tt - 1], axis=-1)
-    ent.add(name, np.repeat(row[..., None], 3, axis=-1), cols)
+    parts = [col(tt, 0), col(tt, 1)]
+    if first_slack is not None:
+        parts.append(first_slack + kk * n_steps + tt - 1)
+    ent.add(name, np.repeat(row[..., None], len(parts), axis=-1), np.stack(parts, axis=-1))
 
 
 def cost_entries(layout: QPLayout) -> Entries:
@@ -266,8 +278,8 @@ def constant_constraint_values(entries: Entries) -> np.ndarray:
                         ('b_I', 1.0)):
         if name in blocks:
             values[blocks[name]] = value
-    if 'wall' in blocks:
-        values[blocks['wall']][2::3] = 1.0          # (px, py, slack) of each wall row
+    if 'wall' in blocks and 's_I' in blocks:
+        values[blocks['wall']][2::3] = 1.0          # (px, py, slack) of each soft wall row
     if 'budget' in blocks:
         values[blocks['budget'].stop - 1] = -1.0    # its last column is the slack
     return values
@@ -343,7 +355,8 @@ class ValuePositions:
         dynamics = np.ascontiguousarray(
             in_blocks(coef).transpose(0, 2, 1, 3).reshape(n_blocks * n_steps, 8))
         collision = pos[blk['col']].reshape(m_oth, n_steps, 3).copy() if m_oth else None
-        wall = (in_blocks(pos[blk['wall']].reshape(w_walls, n_steps, 3)[..., :2])
+        per_row = 3 if shape.soft_walls else 2              # (px, py[, slack])
+        wall = (in_blocks(pos[blk['wall']].reshape(w_walls, n_steps, per_row)[..., :2])
                 if w_walls else None)
         budget = budget_slack = None
         if shape.budget:
