@@ -56,6 +56,9 @@ class OSQPSession:
         self._solver: _CompiledSolver | None = None
         # the values OSQP holds (for ``problem``)
         self._data: tuple[np.ndarray, ...] = ()
+        # the tolerance of the next solves (None: the settings') and the one OSQP holds
+        self.tolerance: float | None = None
+        self._solver_tolerance: float | None = None
 
     @property
     def ready(self) -> bool:
@@ -92,6 +95,11 @@ class OSQPSession:
         solution' if OSQP called it solved) makes the next ``load`` set up afresh.
         """
         solver = self._solver
+        if self.tolerance != self._solver_tolerance:
+            eps = self.tolerance
+            solver.update_tolerance(self.settings.eps_abs if eps is None else eps,
+                                    self.settings.eps_rel if eps is None else eps)
+            self._solver_tolerance = eps
         solver.solve()
         info = solver.info
         status = str(info.status)
@@ -148,6 +156,7 @@ class OSQPSession:
         # The compiled solver behind the Python wrapper: its update/solve calls skip the
         # wrapper's per-call checks and result objects (docs/performance.md).
         self._solver = _CompiledSolver(wrapper)
+        self._solver_tolerance = None
         self._data = (px, q, ax, lower, upper)
 
 
@@ -188,6 +197,10 @@ class _CompiledSolver:
             self._wrapper.update(Px=P_x, Ax=A_x)
         else:
             self._wrapper.update(Ax=A_x)
+
+    def update_tolerance(self, eps_abs: float, eps_rel: float) -> None:
+        """Solve to these tolerances from now on."""
+        self._wrapper.update_settings(eps_abs=eps_abs, eps_rel=eps_rel)
 
     def warm_start(self, x: np.ndarray) -> None:
         """Start the next solve at primal x (the duals stay those of the last solve)."""
