@@ -7,13 +7,14 @@ budget on or off; ``qp_layout``); it is built once per shape and every later sol
 writes new values, group by group, straight into OSQP's CSC arrays, warm-started from the
 previous solution of the same instance (``osqp_session``).
 
-Decision vector z = [x_1..x_N (4N), collision slack (M N), wall slack (W N), budget slack (1 if
-budget)]. x_0 is the measured state: a constant, never constrained (docs/algorithm.md §1,
-deviation from the reference). The controls are not decision variables: heading and speed
-integrate them exactly (theta_{t+1} = theta_t + dt omega_t, v_{t+1} = v_t + dt a_t), so
-u_t = (x_{t+1} - x_t)[theta, v] / dt is substituted into the cost, the control box and the
-position dynamics. The QP is the same problem with 2N fewer variables and 2N fewer rows;
-OSQP needs fewer and cheaper iterations on it (docs/performance.md).
+Decision vector z = [x_1..x_N (4N), collision slack (M N), wall slack (W N, only in a soft
+twin: wall rows are hard), budget slack (1 if budget)]. x_0 is the measured state: a
+constant, never constrained (docs/algorithm.md §1, deviation from the reference). The
+controls are not decision variables: heading and speed integrate them exactly
+(theta_{t+1} = theta_t + dt omega_t, v_{t+1} = v_t + dt a_t), so u_t = (x_{t+1} - x_t)[theta,
+v] / dt is substituted into the cost, the control box and the position dynamics. The QP is
+the same problem with 2N fewer variables and 2N fewer rows; OSQP needs fewer and cheaper
+iterations on it (docs/performance.md).
 """
 
 from __future__ import annotations
