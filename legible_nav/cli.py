@@ -41,7 +41,7 @@ def add_episode_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `episode`."""
     parser.add_argument('--method', default='ours', choices=ROBOT_METHODS)
     parser.add_argument('--human', default='ibr', choices=HUMAN_MODELS,
-                        help='model of every simulated human')
+                        help='model of every simulated human the scenario gives no model:')
     group = parser.add_mutually_exclusive_group()
     group.add_argument('--scenario', default='head-on:0',
                        help="'head-on:K' (K in 0..198) or a scenario file")

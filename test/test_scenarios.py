@@ -115,6 +115,39 @@ def test_shipped_scenario_files_load():
         assert scenario.name == path.stem
 
 
+@pytest.mark.parametrize('n', [6, 12, 20])
+def test_circle_crossing_files_put_the_people_on_the_5m_circle_facing_its_far_side(n):
+    scenario = load_scenario_file(SCENARIO_DIR / f'circle_crossing_{n}.yaml')
+    starts = np.array([h.start for h in scenario.humans])
+    goals = np.array([h.goal for h in scenario.humans])
+    assert len(starts) == n
+    assert np.allclose(np.hypot(*starts[:, :2].T), 5.0, atol=1e-3)
+    assert np.allclose(goals[:, :2], -starts[:, :2], atol=1e-3)
+    angles = np.sort(np.arctan2(starts[:, 1], starts[:, 0]) % (2 * math.pi))
+    assert np.allclose(np.diff(angles), 2 * math.pi / n, atol=1e-3)       # evenly spaced
+    assert scenario.robot.start[:2] == (-6.0, 0.0) and scenario.robot.goal[:2] == (6.0, 0.0)
+
+
+def test_humans_take_their_own_model_and_group_from_the_file(tmp_path):
+    data = {'robot': {'start': [0, 0, 0, 0], 'goal': [4, 0]},
+            'humans': [{'start': [4, 1, 0, 0], 'goal': [0, 1], 'model': 'orca'},
+                       {'start': [4, 2, 0, 0], 'goal': [0, 2], 'group': 'g'},
+                       {'start': [4, 3, 0, 0], 'goal': [0, 3], 'model': 'sfm', 'group': 'g'}]}
+    scenario = scenario_from_dict(data)
+    assert scenario.human_models('ibr') == ['orca', 'ibr', 'sfm']
+    assert scenario.group_mates() == [(), (2,), (1,)]
+    again = scenario_from_dict(scenario.to_dict())
+    assert again.humans == scenario.humans
+    groups = load_scenario_file(SCENARIO_DIR / 'group_of_three.yaml').group_mates()
+    assert groups == [(1, 2), (0, 2), (0, 1)]
+    mixed = load_scenario_file(SCENARIO_DIR / 'crossing_streams.yaml').human_models('ibr')
+    assert {'ibr', 'sfm', 'orca'} <= set(mixed)
+    for bad, message in (({'model': 'robot'}, 'humans\\[0\\]: model must be one of'),
+                         ({'speed': 2}, 'humans\\[0\\]: unknown keys')):
+        with pytest.raises(ValueError, match=message):
+            scenario_from_dict({**data, 'humans': [{**data['humans'][0], **bad}]})
+
+
 BASE = {'robot': {'start': [0, 0, 0, 0], 'goal': [4, 0]},
         'humans': [{'start': [4, 1, 0, 0], 'goal': [0, 1]}]}
 

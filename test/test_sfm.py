@@ -159,3 +159,39 @@ def test_bad_parameters_raise_naming_the_parameter(name, value):
 def test_non_finite_observation_is_refused():
     with pytest.raises(InvalidObservation, match='human_states'):
         SocialForcePolicy().plan(Observation([0, 0, 0, 0], [1, 0], [[np.nan, 0, 0, 0]]))
+
+
+def _walk(data, steps):
+    from legible_nav.sim.scenarios import scenario_from_dict
+    from legible_nav.sim.world import World
+    world = World(scenario_from_dict(data), 'sfm', seed=0)
+    for _ in range(steps):
+        world.advance(np.zeros(2), world.human_controls())
+    return np.array(world.human_log)
+
+
+FAR_ROBOT = {'start': [-40, -40, 0, 0], 'goal': [-40, -40]}
+
+
+def test_an_sfm_person_keeps_off_a_table_beside_its_way():
+    # a table whose edge is 0.1 m from the straight line to the goal: the person keeps off
+    table = [[4.0, -0.7], [5.0, -0.7], [5.0, 0.3], [4.0, 0.3]]
+    data = {'robot': FAR_ROBOT, 'humans': [{'start': [0.0, 0.4, 0.0, 0.0], 'goal': [9.0, 0.4]}],
+            'obstacles': [{'polygon': table}], 'duration': 9.0}
+    from legible_nav.core.obstacles import StaticObstacles
+    states = _walk(data, 90)
+    clearance = StaticObstacles(polygons=(np.array(table),)).distance(states[:, 0, :2])
+    assert clearance.min() >= 0.2
+
+
+def test_a_group_of_three_closes_up_and_walks_together():
+    # three friends in single file 2 m apart, all walking to the same place
+    humans = [{'start': [-2.0 * k, 0.0, 0.0, 0.0], 'goal': [20.0, 0.0], 'group': 'friends'}
+              for k in range(3)]
+    data = {'robot': FAR_ROBOT, 'humans': humans, 'duration': 12.0}
+    states = _walk(data, 120)
+    spread = np.hypot(*(states[:, :, :2] - states[:, :, :2].mean(axis=1, keepdims=True)).T
+                      ).max(axis=0)                     # (T,) the farthest from the centre
+    assert spread[0] == pytest.approx(2.0)
+    assert spread[60:].max() < 1.4                      # closed up after 6 s, and stays so
+    assert states[-1, :, 0].min() > 6.0                 # while walking on

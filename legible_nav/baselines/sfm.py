@@ -23,6 +23,16 @@ desired direction of motion e; we read the reference's psi = pi/6 the same way: 
 around the direction to the goal, c = 0.3 outside it. Interacting humans and peripheral agents
 repel alike. Walls use Helbing & Molnar's exponential wall potential (U0 = 10 m^2/s^2,
 R = 0.2 m) on the distance to the wall line less the robot's radius (0.5 m).
+**Addition:** the same exponential repulsion from the nearest surfaces of the observation's
+static obstacles (points, discs, polygons: ``baselines.surfaces``), those within
+``surface_reach``: n the unit normal out of the surface, d the distance to it.
+
+**Addition:** groups (Moussaid et al. 2010, the attraction term of their group force). An
+agent walking in a group of N (itself and ``group``, indices of its mates among the
+observation's humans) is pulled toward the group's centre of mass c with
+``group_strength`` * (c - p) / |c - p| once it is farther than (N - 1) / 2 m from it
+(their threshold); their gaze term and the extra in-group repulsion are left out (the
+agents' own repulsion keeps mates apart).
 
 Constants: tau = 2 s, A = 2 m^2/s^2, B = 2 m, psi = pi/6, c = 0.3 (the reference's), step time
 dt_step = 2 s (Helbing & Molnar's Delta t), desired speed v_des = v_max = 1.5 m/s.
@@ -51,7 +61,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import time
+from typing import Protocol
 
+from legible_nav.baselines.surfaces import obstacle_surfaces
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import (check_finite, leave_out_far_agents, MAX_AGENT_RANGE,
                                            validate_observation)
@@ -75,6 +87,8 @@ class SFMParams:
     wall_strength: float = 10.0      # U0 (m^2/s^2); 0 ignores walls
     wall_range: float = 0.2          # R (m)
     radius: float = 0.5              # the robot's radius, kept off walls (m)
+    surface_reach: float = 2.0       # obstacle surfaces repel within this distance (m)
+    group_strength: float = 1.0      # Moussaid's beta_1: pull to the group's centre (m/s^2)
     arrival_deceleration: float = 1.0   # b: speed capped by sqrt(2 b d) near the goal; 0 off
     speed_epsilon: float = 0.1       # omega = F_lat / max(v, speed_epsilon) (m/s)
     limits: Limits = field(default_factory=Limits)
@@ -92,6 +106,8 @@ class SFMParams:
         check_range('wall_strength', self.wall_strength, 0.0, 1e4)
         check_range('wall_range', self.wall_range, 0.0, 100.0, low_open=True)
         check_range('radius', self.radius, 0.0, 10.0)
+        check_range('surface_reach', self.surface_reach, 0.0, 100.0)
+        check_range('group_strength', self.group_strength, 0.0, 100.0)
         check_range('arrival_deceleration', self.arrival_deceleration, 0.0,
                     self.limits.accel_max)
         check_range('speed_epsilon', self.speed_epsilon, 0.0, 10.0, low_open=True)
@@ -157,15 +173,35 @@ def fov_weight(desired: np.ndarray, force: np.ndarray, params: SFMParams) -> flo
         else params.outside_weight
 
 
+def surface_force(normal: np.ndarray, distance: float, params: SFMParams) -> np.ndarray:
+    """Helbing & Molnar's wall repulsion along normal, at distance less the radius."""
+    gap = distance - params.radius
+    return params.wall_strength / params.wall_range * math.exp(-gap / params.wall_range) * \
+        np.asarray(normal, float)
+
+
 def wall_force(robot_xy: np.ndarray, wall: Wall, params: SFMParams) -> np.ndarray:
     """Helbing & Molnar's wall repulsion on the distance to the wall line less the radius."""
     n, offset = wall.halfplane()
-    gap = float(n @ robot_xy) - offset - params.radius
-    return params.wall_strength / params.wall_range * math.exp(-gap / params.wall_range) * n
+    return surface_force(n, float(n @ robot_xy) - offset, params)
 
 
-def social_force(obs: Observation, params: SFMParams) -> np.ndarray:
-    """Return the total 2-D force (m/s^2) on the robot."""
+def group_force(obs: Observation, group: tuple[int, ...], params: SFMParams) -> np.ndarray:
+    """Moussaid's attraction to the group's centre (group: the mates' rows of human_states)."""
+    if not group or params.group_strength <= 0:
+        return np.zeros(2)
+    position = obs.robot_state[:2]
+    members = np.vstack([position, obs.human_states[list(group), :2]])
+    to_centre = members.mean(axis=0) - position
+    dist = float(np.hypot(*to_centre))
+    if dist <= 0.5 * (len(members) - 1):
+        return np.zeros(2)
+    return params.group_strength * to_centre / dist
+
+
+def social_force(obs: Observation, params: SFMParams, group: tuple[int, ...] = ()
+                 ) -> np.ndarray:
+    """Return the total 2-D force (m/s^2) on the robot; group: its mates (group_force)."""
     state = obs.robot_state
     force = goal_force(state, obs.robot_goal, params)
     to_goal = obs.robot_goal[:2] - state[:2]
@@ -178,10 +214,21 @@ def social_force(obs: Observation, params: SFMParams) -> np.ndarray:
     if params.wall_strength > 0:
         for wall in obs.walls:
             force = force + wall_force(state[:2], wall, params)
-    return force
+        for n, d in zip(*obstacle_surfaces(obs, state[:2], params.surface_reach)):
+            force = force + surface_force(n, float(d), params)
+    return force + group_force(obs, group, params)
 
 
-def arrival_speed_cap(state: np.ndarray, goal: np.ndarray, params: SFMParams) -> float:
+class Follower(Protocol):
+    """What the conversion of a force to controls reads (SFMParams, ORCAParams)."""
+
+    arrival_deceleration: float
+    speed_epsilon: float
+    limits: Limits
+    dt: float
+
+
+def arrival_speed_cap(state: np.ndarray, goal: np.ndarray, params: Follower) -> float:
     """sqrt(2 b d): the highest speed from which braking at b stops at the goal."""
     if params.arrival_deceleration <= 0:
         return math.inf
@@ -189,7 +236,7 @@ def arrival_speed_cap(state: np.ndarray, goal: np.ndarray, params: SFMParams) ->
     return math.sqrt(2.0 * params.arrival_deceleration * dist)
 
 
-def force_to_control(state: np.ndarray, force: np.ndarray, params: SFMParams,
+def force_to_control(state: np.ndarray, force: np.ndarray, params: Follower,
                      speed_cap: float = math.inf) -> np.ndarray:
     """
     [omega, a] from a 2-D force: along-heading part -> a, lateral part / v -> omega.
@@ -225,6 +272,13 @@ def held_controls(state: np.ndarray, control: np.ndarray, params: SFMParams) -> 
     return out
 
 
+def sfm_control(obs: Observation, params: SFMParams, group: tuple[int, ...] = ()
+                ) -> np.ndarray:
+    """[omega, a] of the social force on the ego agent (group: social_force), clipped."""
+    return force_to_control(obs.robot_state, social_force(obs, params, group), params,
+                            arrival_speed_cap(obs.robot_state, obs.robot_goal, params))
+
+
 class SocialForcePolicy:
     """RobotPolicy: Helbing & Molnar social forces, converted to clipped DEU controls."""
 
@@ -241,8 +295,7 @@ class SocialForcePolicy:
         near = leave_out_far_agents(obs, MAX_AGENT_RANGE).observation   # far: no force
         validate_observation(near)
         p = self.params
-        control = force_to_control(obs.robot_state, social_force(near, p), p,
-                                   arrival_speed_cap(obs.robot_state, obs.robot_goal, p))
+        control = sfm_control(near, p)
         controls = held_controls(obs.robot_state, control, p)
         states = dynamics.rollout(obs.robot_state, controls, p.dt)
         diag = PlanDiagnostics(mode='planning', message='sfm')

@@ -3,21 +3,27 @@ Simulated humans for experiments (docs/algorithm.md §6).
 
 A planning human is the same IBR planner as the robot's, seen from the human's side with its
 own parameters (``params.human_preset``) and its own model of the robot; the robot never sees
-those. The constant-velocity human keeps its speed and heading. Control noise is added by the
-simulation (``world.World``), not here, so every model gets the same noise treatment.
+those. The constant-velocity human keeps its speed and heading. The crowd models are
+reactive and cheap, for many people: ``sfm`` the social force model (``baselines.sfm``, with
+the static obstacles and, for a human in a group, the pull to its group's centre) and
+``orca`` optimal reciprocal collision avoidance (``baselines.orca``). Control noise is added
+by the simulation (``world.World``), not here, so every model gets the same noise treatment.
 """
 
 from __future__ import annotations
 
 from typing import Protocol
 
+from legible_nav.baselines.orca import orca_control, ORCAParams
+from legible_nav.baselines.sfm import sfm_control, SFMParams
 from legible_nav.core.datatypes import Observation
 from legible_nav.core.params import HUMAN_PLANNER_MODELS, human_preset
 from legible_nav.core.planner import Planner
 import numpy as np
 
 
-HUMAN_MODELS = HUMAN_PLANNER_MODELS + ('constant_velocity',)
+CROWD_MODELS = ('sfm', 'orca')
+HUMAN_MODELS = HUMAN_PLANNER_MODELS + ('constant_velocity',) + CROWD_MODELS
 
 
 class HumanPolicy(Protocol):
@@ -59,10 +65,52 @@ class ConstantVelocityHuman:
         return np.zeros(2)
 
 
-def make_human(model: str, name: str = 'human') -> HumanPolicy:
-    """Make a simulated human by model name (one of HUMAN_MODELS)."""
+class SocialForceHuman:
+    """Social forces (with obstacles and its group) to clipped controls."""
+
+    model = 'sfm'
+
+    def __init__(self, group: tuple[int, ...] = (), params: SFMParams | None = None) -> None:
+        self.group = tuple(group)
+        self.params = params if params is not None else SFMParams()
+
+    def reset(self) -> None:
+        """Nothing to forget: the model is memoryless."""
+
+    def control(self, obs: Observation) -> np.ndarray:
+        """Return the control of the social force (group: the mates among human_states)."""
+        return sfm_control(obs, self.params, self.group)
+
+
+class ORCAHuman:
+    """ORCA's velocity, followed by a unicycle."""
+
+    model = 'orca'
+
+    def __init__(self, params: ORCAParams | None = None) -> None:
+        self.params = params if params is not None else ORCAParams()
+
+    def reset(self) -> None:
+        """Nothing to forget: the model is memoryless."""
+
+    def control(self, obs: Observation) -> np.ndarray:
+        """Return the control turning the velocity toward the ORCA velocity."""
+        return orca_control(obs, self.params)
+
+
+def make_human(model: str, name: str = 'human', group: tuple[int, ...] = ()) -> HumanPolicy:
+    """
+    Make a simulated human by model name (one of HUMAN_MODELS).
+
+    group: the rows of the human's observation (its human_states) that walk with it; only
+    the social force model uses them.
+    """
     if model == 'constant_velocity':
         return ConstantVelocityHuman()
+    if model == 'sfm':
+        return SocialForceHuman(group)
+    if model == 'orca':
+        return ORCAHuman()
     if model in HUMAN_PLANNER_MODELS:
         return PlanningHuman(model, name)
     raise ValueError(f'unknown human model {model!r}; choose one of {HUMAN_MODELS}')

@@ -7,6 +7,7 @@ A scenario file::
     robot: {start: [x, y, theta, v], goal: [x, y]}
     humans:                            # one or more
       - {start: [x, y, theta, v], goal: [x, y]}
+      - {start: [x, y, theta, v], goal: [x, y], model: orca, group: a}
     walls:                             # optional straight walls: the line through p1, p2;
       - {p1: [x, y], p2: [x, y], free_side: [x, y]}   # agents stay on free_side's side
     peripheral:                        # optional agents that keep their velocity
@@ -19,6 +20,13 @@ A scenario file::
 
 A goal may carry a third entry, the heading wanted at the goal; without it the agent's start
 heading is used, as in the reference (the budget's goal term g = [gx, gy, theta_start, 0]).
+
+A human's optional ``model:`` is its simulated model, one of ``humans.HUMAN_MODELS`` (e.g.
+``ibr``, the package's planner; ``sfm``, social forces; ``orca``), so one scenario can mix
+them; the humans without one take the model the episode is run with (``--human``). A list
+of models given per human (the simulator node's ``human_mode``) is used as given. A human's
+optional ``group:`` names the group it walks with: the humans with the same name keep
+together (the social force model's group attraction; other models ignore it).
 """
 
 from __future__ import annotations
@@ -29,23 +37,32 @@ from pathlib import Path
 from typing import Any
 
 from legible_nav.core.datatypes import Wall
+from legible_nav.sim.humans import HUMAN_MODELS
 import numpy as np
 import yaml
 
 
 HEAD_ON_RUNS = 199
+HUMAN_KEYS = ('start', 'goal', 'model', 'group')
 
 
 @dataclass(frozen=True)
 class AgentSpec:
-    """Start state [x, y, theta, v] and goal [x, y, heading] of one agent."""
+    """Start state [x, y, theta, v] and goal [x, y, heading] of one agent (a human's model)."""
 
     start: tuple[float, float, float, float]
     goal: tuple[float, float, float]
+    model: str | None = None            # a human's own model; None: the episode's
+    group: str | None = None            # the group a human walks with; None: alone
 
     @staticmethod
-    def make(start, goal=None) -> 'AgentSpec':
+    def make(start, goal=None, model: str | None = None,
+             group: str | None = None) -> 'AgentSpec':
         """Validate and complete: a goal without heading takes the start heading."""
+        if model is not None and model not in HUMAN_MODELS:
+            raise ValueError(f'model must be one of {list(HUMAN_MODELS)}, got {model!r}')
+        if group is not None and not isinstance(group, (str, int)):
+            raise ValueError(f'group must be a name, got {group!r}')
         s = [float(v) for v in start]
         if len(s) != 4 or not all(math.isfinite(v) for v in s):
             raise ValueError(f'start must be four finite numbers [x, y, theta, v], got {start}')
@@ -57,7 +74,8 @@ class AgentSpec:
                 g.append(s[2])
             if len(g) != 3 or not all(math.isfinite(v) for v in g):
                 raise ValueError(f'goal must be [x, y] or [x, y, heading], got {goal}')
-        return AgentSpec(tuple(s), tuple(g))
+        return AgentSpec(tuple(s), tuple(g), model,
+                         None if group is None else str(group))
 
 
 @dataclass(frozen=True)
@@ -75,6 +93,16 @@ class Scenario:
     polygons: tuple[tuple[tuple[float, float], ...], ...] = ()
     circles: tuple[tuple[float, float, float], ...] = ()      # (x, y, radius)
     route: tuple[tuple[float, float], ...] = ()
+
+    def human_models(self, default: str) -> list[str]:
+        """Return each human's model: its own, else default."""
+        return [h.model or default for h in self.humans]
+
+    def group_mates(self) -> list[tuple[int, ...]]:
+        """Return, for each human, the indices of the other humans in its group."""
+        return [tuple(j for j, other in enumerate(self.humans)
+                      if j != i and h.group is not None and other.group == h.group)
+                for i, h in enumerate(self.humans)]
 
     def obstacle_points(self) -> np.ndarray:
         """Return the circles as (K, 3) obstacle points [x, y, radius] (Observation)."""
@@ -95,7 +123,10 @@ class Scenario:
         return {
             'name': self.name, 'duration': self.duration, 'goal_tolerance': self.goal_tolerance,
             'robot': {'start': list(self.robot.start), 'goal': list(self.robot.goal)},
-            'humans': [{'start': list(h.start), 'goal': list(h.goal)} for h in self.humans],
+            'humans': [{'start': list(h.start), 'goal': list(h.goal),
+                        **({'model': h.model} if h.model else {}),
+                        **({'group': h.group} if h.group is not None else {})}
+                       for h in self.humans],
             'walls': [{'p1': list(w.p1), 'p2': list(w.p2), 'free_side': list(w.free_side)}
                       for w in self.walls],
             'peripheral': [{'start': list(p.start)} for p in self.peripheral],
@@ -156,9 +187,14 @@ def scenario_from_dict(data: dict[str, Any], name: str = 'scenario') -> Scenario
     humans = []
     for i, h in enumerate(humans_raw):
         try:
-            humans.append(AgentSpec.make(h['start'], h['goal']))
+            extra_keys = set(h) - set(HUMAN_KEYS)
+            if extra_keys:
+                raise ValueError(f'unknown keys {sorted(extra_keys)} (known: {list(HUMAN_KEYS)})')
+            humans.append(AgentSpec.make(h['start'], h['goal'], h.get('model'), h.get('group')))
         except (KeyError, TypeError) as err:
             raise ValueError(f'humans[{i}] needs start and goal: {err}') from None
+        except ValueError as err:
+            raise ValueError(f'humans[{i}]: {err}') from None
     walls = []
     for i, w in enumerate(data.get('walls') or []):
         try:

@@ -64,7 +64,9 @@ class World:
                  noise: float = DEFAULT_NOISE, limits: Limits | None = None,
                  dt: float = 0.1) -> None:
         n_h = len(scenario.humans)
-        models = [human_models] * n_h if isinstance(human_models, str) else list(human_models)
+        # one name: the model of every human the scenario gives none (scenarios.py)
+        models = scenario.human_models(human_models) if isinstance(human_models, str) \
+            else list(human_models)
         if len(models) != n_h:
             raise ValueError(f'{len(models)} human models for {n_h} humans')
         self.scenario = scenario
@@ -75,7 +77,9 @@ class World:
         self.dt = dt
         self.rng = np.random.default_rng(self.seed)
         self.humans: list[HumanPolicy | None] = [
-            None if m == TELEOP else make_human(m, f'human_{i}') for i, m in enumerate(models)]
+            None if m == TELEOP else
+            make_human(m, f'human_{i}', tuple(self.observation_row(i, j) for j in mates))
+            for i, (m, mates) in enumerate(zip(models, scenario.group_mates()))]
         self.robot_goal = np.array(scenario.robot.goal, float)
         self.human_goals = np.array([h.goal for h in scenario.humans], float).reshape(-1, 3)
         self.robot = np.array(scenario.robot.start, float)
@@ -142,6 +146,7 @@ class World:
         The robot's goal in it is the robot's goal of this step (on its route, if any), with
         the heading the robot's planner gives a goal without one.
         """
+        # the rows: observation_row
         others = [self.robot] + [self.human[j] for j in range(len(self.human)) if j != i]
         robot_goal = (self.robot_step_goal if len(self.robot_step_goal) == 3
                       else goal_heading_near(self.robot_step_goal, self.robot))
@@ -152,6 +157,11 @@ class World:
                            peripheral_states=self.peripheral.copy(), walls=self.scenario.walls,
                            obstacle_points=self.obstacle_points,
                            obstacle_polygons=self.obstacle_polygons)
+
+    @staticmethod
+    def observation_row(i: int, j: int) -> int:
+        """Return the row of human j among the others in human i's observation."""
+        return 1 + j - (j > i)
 
     def human_controls(self, external: dict[int, np.ndarray] | None = None) -> np.ndarray:
         """
