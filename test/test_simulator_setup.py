@@ -75,7 +75,8 @@ def test_one_human_mode_serves_every_human_and_a_list_gives_one_each():
 
 @pytest.mark.parametrize('mode, n_humans, message', [
     ('dancing', 1, "parameter human_mode = 'dancing': unknown mode 'dancing'; choose teleop or "
-                   "one of ['ibr', 'oc', 'less_cooperative', 'unaware', 'constant_velocity']"),
+                   "one of ['ibr', 'oc', 'less_cooperative', 'unaware', 'constant_velocity', "
+                   "'sfm', 'orca']"),
     ('ibr,oc', 1, "parameter human_mode = 'ibr,oc' lists 2 modes for 1 humans"),
 ])
 def test_an_unknown_mode_or_a_list_of_the_wrong_length_is_refused(mode, n_humans, message):

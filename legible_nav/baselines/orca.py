@@ -179,7 +179,7 @@ def _lp3(lines: list[Line], n_hard: int, begin: int, radius: float,
 def solve_velocity(lines: list[Line], n_hard: int, max_speed: float,
                    preferred: tuple[float, float]) -> tuple[float, float]:
     """
-    The velocity nearest preferred in every half-plane and within max_speed.
+    Return the velocity nearest preferred in every half-plane and within max_speed.
 
     lines[:n_hard] are hard; if all of them together leave nothing, the result minimises the
     largest violation of the rest (the paper's linear program 3).
