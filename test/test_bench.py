@@ -11,7 +11,8 @@ import time
 
 from legible_nav.core.planner import Planner
 from legible_nav.core.qp import TrajectoryQP
-from legible_nav.evaluation.bench_problems import Episode, problem_set, record_episode
+from legible_nav.evaluation.bench_problems import (Episode, MOST_HUMANS, problem_set,
+                                                   record_episode)
 from legible_nav.evaluation.bench_qp import observed_solves, split_ours
 from legible_nav.evaluation.metrics import timing_stats
 from legible_nav.sim.scenarios import head_on, load_scenario_file
@@ -127,8 +128,12 @@ def test_the_full_problem_set_replays_every_scenario_file_the_reference_can_solv
     names = {scenario.name for scenario, *_ in problem_set(quick=False, seed=0)}
     scenarios = [load_scenario_file(path)
                  for path in sorted((REPO_ROOT / 'config' / 'scenarios').glob('*.yaml'))]
-    straight = {s.name for s in scenarios if not (s.polygons or s.circles)}
+    straight = {s.name for s in scenarios if not (s.polygons or s.circles)
+                and len(s.humans) <= MOST_HUMANS}
     assert straight and straight <= names
+    # crowds are left out
+    assert not {s.name for s in scenarios if len(s.humans) > MOST_HUMANS} & names
+    assert 'circle_crossing_20' in {s.name for s in scenarios}
     # obstacle scenarios (the reference takes straight walls only) are the obstacle cases'
     assert not {s.name for s in scenarios if s.polygons or s.circles} & names
     assert {'doorway', 'furnished_room'} <= {s.name for s in scenarios} - straight

@@ -72,6 +72,10 @@ def record_episode(scenario: Scenario, human_model: str, seed: int,
     return Episode(scenario.name, recorder.observations)
 
 
+# Scenario files with more humans are crowds, not replayed by the problem set.
+MOST_HUMANS = 3
+
+
 def problem_set(quick: bool, seed: int) -> list[tuple[Scenario, str, int, int | None]]:
     """(scenario, human model, seed, steps) of every episode to record."""
     runs = QUICK_HEAD_ON_RUNS if quick else HEAD_ON_RUNS
@@ -84,6 +88,8 @@ def problem_set(quick: bool, seed: int) -> list[tuple[Scenario, str, int, int | 
         scenario = load_scenario_file(path)
         if scenario.polygons or scenario.circles:
             continue     # the reference takes straight walls only: timed in obstacle cases
+        if len(scenario.humans) > MOST_HUMANS:
+            continue     # a crowd: every human an IBR agent of the reference is out of reach
         cases.append((scenario, 'ibr', seed + 1000 + k, None))
     return cases
 
