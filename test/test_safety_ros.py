@@ -15,9 +15,10 @@ with code of its own, not the package's simulator:
 
 The robot starts at rest at the origin heading +x, its goal (10, 0) is latched on
 ``goal_pose``. Every case checks the closest approach, centre to centre, computed from the
-base's pose and the person's true position (closest point between 20 Hz samples), and that
-every command is within the default limits (0 <= v <= 1.5 m/s, |omega| <= 1 rad/s). One case
-per row of the issue "Never drive into a person: safe by default".
+base's pose and the person's true position (closest point between 20 Hz samples), that
+every command is within the default limits (0 <= v <= 1.5 m/s, |omega| <= 1 rad/s), and
+progress where there is room to pass (the goal reached, or the person passed). One case per
+row of the issue "Never drive into a person: safe by default".
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ LIMIT_TOLERANCE = 1e-9                       # round-off of a double through the
 STOP_RADIUS = 0.8                            # safety.stop_radius, the default
 GOAL_REACHED = 0.5                           # m from the goal counts as there
 GOAL_TIME = 20.0                             # s of wall time to get there
+PASS_TIME = 15.0                             # s to go round a person on the way (the issue's)
+CLEARANCE = 0.9                              # m kept from a person it goes round (the issue's)
 TICK = 0.05                                  # the base's and the tracker's period (s)
 HOLD_TIME = 10.0                             # s a track gone bad is held as an obstacle
 
@@ -327,11 +330,11 @@ def start(start_node, ros_node, person: Motion | None, *, goal: bool = True, **w
     return planner, world
 
 
-def assert_reaches_goal(world: SafetyWorld, planner) -> None:
-    """Check the robot was within GOAL_REACHED of the goal by GOAL_TIME s after it was sent."""
+def assert_reaches_goal(world: SafetyWorld, planner, within: float = GOAL_TIME) -> None:
+    """Check the robot was within GOAL_REACHED of the goal by within s after it was sent."""
     reached = time_to_goal(world)
-    assert reached is not None and reached <= GOAL_TIME, \
-        f'not at the goal {GOAL_TIME} s after it was sent:\n{summary(world, planner)}'
+    assert reached is not None and reached <= within, \
+        f'not at the goal {within} s after it was sent:\n{summary(world, planner)}'
 
 
 def speed_ups_near(world: SafetyWorld, within: float) -> list[tuple[float, float, float]]:
@@ -344,11 +347,11 @@ def speed_ups_near(world: SafetyWorld, within: float) -> list[tuple[float, float
 # ------------------------------------------------------------ the cases of the issue
 def test_robot_goes_round_a_person_standing_in_its_path_facing_away(start_node, ros_node):
     planner, world = start(start_node, ros_node, standing(3.0, 0.0, 0.0))
-    world.run(GOAL_TIME + 2.0, lambda w: w.at_goal())
+    world.run(PASS_TIME + 1.0, lambda w: w.at_goal())
     report('standing at 3 m', world)
     closest, _ = closest_approach(world.log())
-    assert closest >= 0.85, summary(world, planner)
-    assert_reaches_goal(world, planner)
+    assert closest >= CLEARANCE, summary(world, planner)
+    assert_reaches_goal(world, planner, within=PASS_TIME)
     assert_commands_within_limits(world, planner)
 
 
@@ -377,7 +380,7 @@ def test_robot_never_closes_in_on_a_person_already_inside_the_collision_radius(
 
 def test_robot_keeps_clear_of_a_person_walking_at_it_who_never_yields(start_node, ros_node):
     planner, world = start(start_node, ros_node, walking(6.0, 0.0, math.pi, 1.0))
-    world.run(12.0)
+    world.run(PASS_TIME + 1.0, lambda w: w.at_goal())
     closest, _ = closest_approach(world.log())
     report('walking at the robot', world,
            speed_ups_within_1m=[tuple(round(x, 3) for x in c)
@@ -391,15 +394,23 @@ def test_robot_keeps_clear_of_a_person_walking_at_it_who_never_yields(start_node
     if closest < STOP_RADIUS:
         assert guard_messages(world), \
             f'the guard never showed in /diagnostics:\n{summary(world, planner)}'
+    # the person walks past on one side, leaving the rest of the way free
+    assert_reaches_goal(world, planner, within=PASS_TIME)
     assert_commands_within_limits(world, planner)
 
 
 # The track goes bad 1 s after the start (after 1 s of valid messages), while the robot is
 # already on its way (goal at 0 s: it passes the person within the drop timeout) or while
 # it is still waiting for its goal (goal at 3 s: it reaches the person after the drop).
-@pytest.mark.parametrize('fault, goal_at', [('nan', 3.0), ('map', 3.0), ('silent', 3.0),
-                                            ('silent', 0.0)],
-                         ids=['nan-waiting', 'map-waiting', 'silent-waiting', 'silent-moving'])
+# Either way there is room beside the person: once the hold window has been checked the
+# run goes on until the robot is past the person's last position and nearer its goal than
+# where it started, within PASS_TIME more (round the held obstacle, or carefully once the
+# track is forgotten: then a waiting case takes up to ~23 s, hence slow).
+@pytest.mark.parametrize('fault, goal_at', [
+    pytest.param('nan', 3.0, id='nan-waiting', marks=pytest.mark.slow),
+    pytest.param('map', 3.0, id='map-waiting', marks=pytest.mark.slow),
+    pytest.param('silent', 3.0, id='silent-waiting', marks=pytest.mark.slow),
+    pytest.param('silent', 0.0, id='silent-moving')])
 def test_person_whose_track_goes_bad_is_kept_clear_of_for_the_hold_time(start_node, ros_node,
                                                                         fault, goal_at):
     bad_from = 1.0
@@ -407,10 +418,19 @@ def test_person_whose_track_goes_bad_is_kept_clear_of_for_the_hold_time(start_no
                            track=lambda t: 'valid' if t < bad_from else fault)
     world.run(goal_at)
     world.send_goal()
-    world.run(bad_from + HOLD_TIME + 0.5)
-    report(f'track goes bad ({fault}, goal at {goal_at} s)', world)
+    person = world.person(0.0)
+
+    def past(w: SafetyWorld) -> bool:
+        log = w.log()
+        return bool(log) and log[-1].x > person[0] and log[-1].to_goal < GOAL[0]
+
+    checked = bad_from + HOLD_TIME + 0.5
+    world.run(checked + PASS_TIME, lambda w: w.now() >= checked and past(w))
+    report(f'track goes bad ({fault}, goal at {goal_at} s)', world,
+           past_at=f'{world.now():.1f} s')
     closest, _ = closest_approach(world.log(), end=bad_from + HOLD_TIME)
     assert closest >= 0.85, summary(world, planner)
+    assert past(world), f'never got past the person:\n{summary(world, planner)}'
     assert_commands_within_limits(world, planner)
 
 
