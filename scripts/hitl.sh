@@ -52,14 +52,22 @@ ln_start simulator "$out/logs/simulator.log" "${simulator[@]}" --ros-args \
 ln_start viewer "$out/logs/viewer.log" "${viewer[@]}" --ros-args "${viewer_args[@]}"
 ln_log "running; Ctrl-C to stop. Bag: $bag"
 
-# Until Ctrl-C / SIGTERM (the traps stop everything), or until a node exits by itself
-# (the viewer window closed, or a node failed).
+# Until Ctrl-C / SIGTERM (the traps stop everything), or until a node exits by itself:
+# the viewer window closed (status 0: exit 0), or a node failed (a nonzero status: exit 1).
 while :; do
   ln_find_exited recorder planner simulator viewer
   if [ -n "$ln_exited" ]; then
-    ln_log "$ln_exited exited; stopping the others (log: $out/logs/$ln_exited.log)"
+    status=0
+    wait "$(ln_pid_of "$ln_exited")" 2>/dev/null || status=$?
+    if [ "$status" = 0 ]; then
+      ln_log "$ln_exited exited; stopping the others (log: $out/logs/$ln_exited.log)"
+    else
+      ln_log "$ln_exited failed (exit $status); stopping the others" \
+        "(log: $out/logs/$ln_exited.log)"
+    fi
     ln_stop_all
     [ -f "$bag/metadata.yaml" ] && echo "bag: $bag"
+    [ "$status" = 0 ] || exit 1
     exit 0
   fi
   sleep 0.2

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Callable
 import uuid
 
 import pytest
@@ -240,14 +241,19 @@ def test_run_episode_under_ros2_run_closes_the_bag_and_leaves_no_process(
     assert left == []
 
 
-@pytest.mark.ros
-def test_hitl_under_ros2_run_stops_every_node_on_sigterm(ros2_run_env, tmp_path):
+def _hitl_under_ros2_run(env: dict[str, str], tmp_path: Path,
+                         end: Callable[[subprocess.Popen], None]) -> tuple[int, str, list[str]]:
+    """
+    Run hitl.sh headless under the `ros2` stand-in until the viewer drew a frame, then end(it).
+
+    Return the script's exit status, its stderr and the run's processes left running.
+    """
     out = tmp_path / 'hitl'
     log = tmp_path / 'hitl.err'
     with log.open('w') as err:
         script = subprocess.Popen(['bash', str(REPO / 'scripts' / 'hitl.sh'), '--out', str(out)],
                                   stdout=subprocess.PIPE, stderr=err, text=True,
-                                  env=ros2_run_env, cwd=tmp_path, start_new_session=True)
+                                  env=env, cwd=tmp_path, start_new_session=True)
         try:
             deadline = time.monotonic() + 90
             while not list((out / 'frames').glob('frame_*.png')):
@@ -255,19 +261,47 @@ def test_hitl_under_ros2_run_stops_every_node_on_sigterm(ros2_run_env, tmp_path)
                 assert time.monotonic() < deadline, log.read_text()
                 time.sleep(0.2)
             time.sleep(1.0)
-            script.send_signal(signal.SIGTERM)     # `kill -TERM` on the script alone
+            end(script)
             status = script.wait(timeout=90)
         finally:
             if script.poll() is None:
                 os.killpg(script.pid, signal.SIGKILL)
-            left = _left_running(ros2_run_env)
+            left = _left_running(env)
     stderr = log.read_text()
     assert _started_by_ros2_run(stderr) == {'recorder', 'planner', 'simulator', 'viewer'}, \
         stderr
+    return status, stderr, left
+
+
+@pytest.mark.ros
+def test_hitl_under_ros2_run_stops_every_node_on_sigterm(ros2_run_env, tmp_path):
+    def terminate(script: subprocess.Popen) -> None:
+        script.send_signal(signal.SIGTERM)     # `kill -TERM` on the script alone
+
+    status, stderr, left = _hitl_under_ros2_run(ros2_run_env, tmp_path, terminate)
+    out = tmp_path / 'hitl'
     assert status == 143, stderr
     assert (out / 'bag' / 'metadata.yaml').exists(), stderr
     assert f'closed bag: {out / "bag"}' in stderr
     assert 'ignored SIGINT' not in stderr
+    assert left == []
+
+
+# ~22 s: one headless session, the nodes must be up before one can die
+@pytest.mark.ros
+@pytest.mark.slow
+def test_hitl_under_ros2_run_stops_every_other_node_and_exits_1_when_one_dies(
+        ros2_run_env, tmp_path):
+    def kill_the_planner(script: subprocess.Popen) -> None:
+        # the node itself, below `ros2 run` (which outlives it and reports its status)
+        (planner,) = [int(line.split(':')[0]) for line in _processes_of(ros2_run_env)
+                      if '/lib/legible_nav/planner ' in line]
+        os.kill(planner, signal.SIGKILL)
+
+    status, stderr, left = _hitl_under_ros2_run(ros2_run_env, tmp_path, kill_the_planner)
+    assert status == 1, stderr
+    assert 'planner failed (exit ' in stderr, stderr
+    assert (tmp_path / 'hitl' / 'bag' / 'metadata.yaml').exists(), stderr
     assert left == []
 
 
