@@ -321,18 +321,26 @@ def test_agents_too_far_to_interact_are_reported_by_track_id_with_the_safety_act
         assert values['mode'] == 'planning', values['reason']
         assert values['humans_modelled'] == 'near'          # far took no part
         assert values['agents_left_out'] == 'far,cart'
+        assert 'left out, too far to interact: far, cart' in values['reason'], values['reason']
         assert values['guard'] == 'clear' and values['safety'] == 'clear'
         assert values['guard_brake_steps'] == values['guard_stopped_steps'] == 0
         assert 0.0 <= v <= 1.5 and abs(omega) <= 1.0
 
 
-def test_the_command_guard_braking_for_a_person_closing_in_is_counted(ros_env):
-    with in_process_planner(ros_env) as node:
+def test_the_command_guard_braking_for_a_person_closing_in_is_counted_and_names_them(
+        ros_env):
+    # far is left out: the person the guard brakes for is the planner's second human of
+    # the observation (human_1) and the first it plans with
+    with in_process_planner(ros_env, '-p', 'humans:=[far, alice]') as node:
         stamp = feed(node, [0.0, 0.0, 0.0, 1.0], GOAL,
-                     {'human': ([0.9, 0.0, math.pi, 1.0], 0.0)})
+                     {'far': ([300.0, 0.0, math.pi, 0.8], 0.0),
+                      'alice': ([0.9, 0.0, math.pi, 1.0], 0.0)})
         v, _ = command_of(node.plan_and_publish(stamp))
         values = node.diagnostic_values()
         assert values['guard'] in ('brake', 'stopped'), values['reason']
+        assert re.search(r'guard (brake: .* too close to alice|stopped: alice is) ',
+                         values['reason']), values['reason']
+        assert 'human_' not in values['reason'], values['reason']
         assert values[f"guard_{values['guard']}_steps"] == 1
         assert values['guard_brake_steps'] + values['guard_stopped_steps'] == 1
         assert v == pytest.approx(1.0 - 1.5 * 0.1)          # braking at accel_max

@@ -71,6 +71,20 @@ def speed_within_limits(speed: float, limits: Limits) -> float:
     return min(max(speed, limits.v_min), limits.v_max)
 
 
+def _kept_labels(obs: Observation, far: FarAgents) -> list[str]:
+    """
+    Return the labels of the humans, peripheral agents and obstacles kept, in that order.
+
+    Numbered as in obs, as FarAgents.left_out is, so that a caller can name every agent a
+    message mentions from its own list of obs's agents.
+    """
+    gone = set(far.left_out)
+    counts = (('human', len(obs.human_states)), ('peripheral', len(obs.peripheral_states)),
+              ('obstacle', len(obs.obstacles)))
+    return [label for kind, n in counts for label in (f'{kind}_{i}' for i in range(n))
+            if label not in gone]
+
+
 def _joined(message: str, more: str) -> str:
     """Append ``more`` to a diagnostics message, '; '-separated."""
     return (message + '; ' if message else '') + more
@@ -142,7 +156,7 @@ class Planner:
         else:
             out = self._fallback(problem.x0, diag, human_plans)
         if self.guard is not None:
-            self._guard(problem, out, notes)
+            self._guard(problem, out, notes, _kept_labels(obs, far))
         out.speed_command = speed_within_limits(speed + float(out.control[1]) * p.dt,
                                                 p.limits)
         for note in notes:
@@ -160,8 +174,13 @@ class Planner:
                                                  f'{diag.planning_ms:.1f} ms')
         return out
 
-    def _guard(self, problem: IBRProblem, out: PlanResult, notes: list[str]) -> None:
-        """Let the command guard check the plan; take its braking plan when it brakes."""
+    def _guard(self, problem: IBRProblem, out: PlanResult, notes: list[str],
+               labels: list[str]) -> None:
+        """
+        Let the command guard check the plan; take its braking plan when it brakes.
+
+        labels: the kept humans', peripheral agents' and obstacles' labels, in that order.
+        """
         p = self.params
         n_h, n_p = len(problem.other_states), len(problem.peripheral)
         humans = problem.other_states
@@ -173,8 +192,7 @@ class Planner:
         surface = problem.static.surface_samples(problem.x0[:2], reach, GUARD_SPACING)
         n_o, n_s = len(problem.obstacles), len(surface)
         bodies = Bodies.of(
-            [f'human_{i}' for i in range(n_h)] + [f'peripheral_{i}' for i in range(n_p)]
-            + [f'obstacle_{i}' for i in range(n_o)] + ['a static obstacle'] * n_s,
+            labels + ['a static obstacle'] * n_s,
             np.concatenate([humans[:, :2], problem.peripheral[:, 0], problem.obstacles[:, :2],
                             surface[:, :2]]),
             np.concatenate([np.zeros(n_h + n_p),

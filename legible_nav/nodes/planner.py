@@ -904,7 +904,8 @@ class PlannerCore:
             mode, reason = FALLBACK_BRAKE, 'planning raised an error'
         else:
             v, omega = result.unicycle_command()
-            mode, reason = result.diagnostics.mode, result.diagnostics.message or 'ok'
+            # the planner numbers the agents it mentions; the node names them by track id
+            mode, reason = result.diagnostics.mode, scene.named(result.diagnostics.message) or 'ok'
         budget_ms = self.core_params.max_planning_ms if self.core_params.max_planning_ms > 0 \
             else 1e3 / self.settings.rate_hz
         self.stats.record_plan(result, elapsed_ms, budget_ms)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+import re
 from typing import Sequence
 
 from legible_nav.core.datatypes import Observation, Wall
@@ -81,6 +82,9 @@ CONSTANT_VELOCITY = 'constant_velocity'  # a peripheral agent
 HELD = 'held'                            # an obstacle where it was last seen
 CAREFUL = 'careful'                      # forgotten; the robot still proceeds carefully
 FORGOTTEN = 'forgotten'
+
+# How the planner names an agent in its messages (Scene.track_ids maps them to track ids).
+PLANNER_LABEL = re.compile(r'\b(?:human|peripheral|obstacle)_\d+\b')
 
 
 @dataclass(frozen=True)
@@ -137,6 +141,10 @@ class Scene:
             ids = groups.get(kind, [])
             out.append(ids[int(index)] if index.isdigit() and int(index) < len(ids) else label)
         return out
+
+    def named(self, text: str) -> str:
+        """Return the planner's text (a diagnostics message) with its labels as track ids."""
+        return PLANNER_LABEL.sub(lambda label: self.track_ids([label[0]])[0], text)
 
     def peripheral_predictions(self, horizon: int, dt: float) -> dict[str, np.ndarray]:
         """Return every peripheral agent's (horizon + 1, 4) constant-velocity states."""
