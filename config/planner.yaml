@@ -21,6 +21,11 @@
     robot_frame: base_link      # frame_id of the stamped cmd_vel
     humans: [human]             # ids: topics <id>/pose, <id>/twist, <id>/goal_pose
     # peripheral: []            # ids predicted at constant velocity (<id>/pose, <id>/twist)
+    # People appearing at run time: <people_namespace>/<id>/pose (PoseStamped), <id>/twist
+    # (TwistStamped) and <id>/goal_pose, found in the ROS graph once a second; '' = none.
+    people_namespace: people
+    max_modelled_humans: 4      # people modelled in IBR: those nearest the robot's plan
+    max_peripheral_humans: 20   # more people predicted at constant velocity; the rest: none
     goal_tolerance: 0.2         # m: stop at the goal; 0 = never stop
     odom_timeout: 0.5           # s: older odometry -> zero velocity
     human_timeout: 1.0          # s: older track -> constant-velocity peripheral agent

@@ -444,3 +444,91 @@ def test_inconvenience_in_the_diagnostics_is_named_by_track_id(ros_env):
         keys = sorted(k for k in values if k.startswith('inconvenience_'))
         # far is left out: the planner's human_0 is alice
         assert keys == ['inconvenience_alice', 'inconvenience_robot'], keys
+
+
+def _rss_kb(pid: int) -> int:
+    """Resident memory (kB) of a process, from /proc."""
+    status = Path(f'/proc/{pid}/status').read_text()
+    return int(re.search(r'^VmRSS:\s+(\d+) kB', status, re.M).group(1))
+
+
+def test_people_coming_and_going_are_tracked_modelled_up_to_the_cap_and_dropped_leaving_nothing(
+        start_node, ros_node):
+    # 30 people in three waves of 10, one node start: about 16 s, each wave waits for the
+    # once-a-second discovery and diagnostics to take it in and to let it go
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from legible_nav.nodes import conversions as conv
+    from std_msgs.msg import String
+
+    planner = start_node('planner', '-p', 'human_timeout:=0.3', '-p', 'human_drop_timeout:=0.5',
+                         '-p', 'hold_time:=0.0', '-p', 'max_modelled_humans:=3')
+    world = FakeWorld(ros_node)
+    world.wait_for_planner(planner)
+    world.send_goal()
+    node = ros_node.node
+
+    def subscriptions() -> int:
+        return len(node.get_subscriber_names_and_types_by_node('planner', '/'))
+
+    def diag_after(start, condition, what):
+        """Return the first diagnostics after the start-th that meet condition."""
+        def met():
+            return next((d for d in list(world.diagnostics)[start:] if condition(d)), None)
+        ros_node.wait_for(lambda: met() is not None, 10, f'{what}:\n{planner.output()[-3000:]}')
+        return met()
+
+    world.wait_for_diag(lambda d: d.get('mode') == 'planning', 10, 'planning')
+    baseline_subs, baseline_rss = subscriptions(), _rss_kb(planner.pid)
+    people: dict[str, tuple] = {}
+    changes: list = []          # people to add (state) or remove (None), by id
+    lock = threading.Lock()
+
+    def publish_people() -> None:
+        # on the spin thread: publishers are made and destroyed where the executor waits
+        with lock:
+            for pid, state in changes:
+                if state is not None:
+                    people[pid] = (state, node.create_publisher(
+                        PoseStamped, f'people/{pid}/pose', 10), node.create_publisher(
+                            TwistStamped, f'people/{pid}/twist', 10))
+                else:
+                    for pub in people.pop(pid)[1:]:
+                        node.destroy_publisher(pub)
+            changes.clear()
+            stamp = node.get_clock().now().to_msg()
+            for state, pose_pub, twist_pub in people.values():
+                pose_pub.publish(conv.state_to_pose(state, stamp, 'odom'))
+                twist_pub.publish(conv.state_to_twist(state, stamp, 'odom'))
+
+    node.create_timer(0.1, publish_people)
+    node.create_publisher(String, 'people/bad/pose', 10)     # not a PoseStamped
+    for wave in range(3):
+        ids = [f'w{wave}_p{i}' for i in range(10)]
+        with lock:
+            changes += [(pid, [2.0 + 0.5 * i, (-1) ** i * (0.5 + 0.1 * i), math.pi, 0.3])
+                        for i, pid in enumerate(ids)]
+        names = {f'people/{pid}' for pid in ids}
+        diag = diag_after(len(world.diagnostics), lambda d: names <= set(
+            d['people_discovered'].split(',')) and names <= set(d['humans_modelled'].split(
+                ',')) | set(d['agents_constant_velocity'].split(',')), f'wave {wave} tracked')
+        # the fixed human of FakeWorld competes for the three places too
+        modelled = set(diag['humans_modelled'].split(','))
+        assert len(modelled) == 3 and modelled <= names | {'human'}, diag
+        assert set(diag['humans_over_cap'].split(',')) == (names | {'human'}) - modelled, diag
+        with lock:
+            changes += [(pid, None) for pid in ids]
+        diag = diag_after(len(world.diagnostics), lambda d: d['people_discovered'] == '' and
+                          d['humans_modelled'] == 'human', f'wave {wave} dropped')
+        assert int(diag['people_tracked']) == 1, diag          # the fixed 'human' only
+        ros_node.wait_for(lambda: subscriptions() == baseline_subs, 5,
+                          f'subscriptions back to {baseline_subs} (now {subscriptions()})')
+        if wave == 0:
+            # the planner keeps one QP per number of agents it has planned with (bounded by
+            # the caps): the first wave makes them, the later ones must add nothing
+            warm_rss = _rss_kb(planner.pid)
+    growth_kb = _rss_kb(planner.pid) - warm_rss
+    assert growth_kb < 5_000, (f'RSS grew by {growth_kb} kB over 20 people after the first 10 '
+                               f'({warm_rss - baseline_rss} kB over no people)')
+    assert 'people/bad/pose has a publisher of std_msgs/msg/String' in planner.output()
+    assert 'people/bad' not in diag['people_discovered']
+    assert planner.running

@@ -1,13 +1,19 @@
 """The planner node's latest inputs, track ageing and Observation (nodes/tracks.py), no ROS."""
 
+import dataclasses
+import functools
 import math
 from pathlib import Path
 import subprocess
 import sys
 
 from legible_nav.core.datatypes import Wall
+from legible_nav.core.params import method_preset, robot_facing
+from legible_nav.core.planner import Planner
 from legible_nav.core.prediction import INFERRED_GOAL_DISTANCE
-from legible_nav.nodes.tracks import LatestInputs, PlanarVelocity, Scene, TrackAgeing
+from legible_nav.core.selection import PeopleSelection
+from legible_nav.nodes.tracks import (GraphPeople, LatestInputs, overlaps, people_in_graph,
+                                      PERSON_TOPICS, PlanarVelocity, Scene, TrackAgeing)
 import numpy as np
 import pytest
 
@@ -271,3 +277,105 @@ def test_walls_distance_and_goals_of_the_named_agents():
     assert inputs.goal_distance() == 10.0
     assert list(inputs.human_goals(['a', 'b'])) == ['a']
     assert inputs.odometry_age(int(1.5 * S)) == 1.5
+
+
+def crowd_inputs(people) -> LatestInputs:
+    """Return inputs with odometry, a goal and people added at run time, heard at 10 s."""
+    inputs = inputs_with(())
+    for name, (x, y, yaw, speed) in people.items():
+        inputs.add_track(name)
+        hear(inputs, name, (x, y, yaw), 10.0, speed=speed)
+    return inputs
+
+
+@functools.lru_cache(maxsize=1)
+def robot_planner() -> Planner:
+    """Return the planner as the node runs it: safety on, an 80 ms deadline."""
+    return Planner(dataclasses.replace(robot_facing(method_preset('ours')),
+                                       max_planning_ms=80.0))
+
+
+def test_with_eight_people_and_a_cap_of_three_the_planner_models_the_three_nearest():
+    people = {f'people/p{i}': (2.0 + i, 0.6 * (-1) ** i, math.pi, 0.8) for i in range(8)}
+    inputs = crowd_inputs(people)
+    scene = inputs.observation(10 * S, AGEING, selection=PeopleSelection(3, 20, 25, 0.1))
+    assert scene.modelled == ['people/p0', 'people/p1', 'people/p2']
+    assert list(scene.peripheral) == [f'people/p{i}' for i in range(3, 8)]
+    assert scene.over_cap == list(scene.peripheral) and scene.beyond_caps == []
+    planner = robot_planner()
+    planner.reset()
+    result = planner.plan(scene.observation)
+    humans = [agent for agent in result.diagnostics.inconvenience if agent != 'robot']
+    assert humans == ['human_0', 'human_1', 'human_2'] and len(result.human_states) == 3
+    # without a selection every fresh person is modelled
+    assert len(crowd_inputs(people).observation(10 * S, AGEING).modelled) == 8
+
+
+def _bad_crowds():
+    rng = np.random.default_rng(7)
+    crowd = {f'people/p{i}': (*rng.uniform(-8.0, 8.0, 2), rng.uniform(-3.0, 3.0),
+                              rng.uniform(0.0, 1.5)) for i in range(200)}
+    # each crowd and what the node says of it (besides the planner's own diagnostics)
+    return {'200 people at once': (crowd, None),
+            'two people at the same point': (
+                {'people/a': (2.0, 0.0, math.pi, 0.8), 'people/b': (2.0, 0.0, math.pi, 0.8)},
+                ['people/a and people/b are at one point (0.00 m apart)']),
+            'a person standing on the robot': (
+                {'people/a': (0.0, 0.0, math.pi, 0.0)},
+                ['people/a is 0.00 m from the robot, within the collision radius 1 m'])}
+
+
+@pytest.mark.parametrize('case', list(_bad_crowds()))
+def test_bad_crowds_give_commands_within_the_limits_and_say_who_takes_part(case):
+    people, said = _bad_crowds()[case]
+    scene = crowd_inputs(people).observation(10 * S, AGEING,
+                                             selection=PeopleSelection(4, 20, 25, 0.1))
+    if said is not None:
+        assert overlaps(scene, 1.0) == said
+    assert len(scene.modelled) == min(4, len(people))
+    assert len(scene.peripheral) == min(20, len(people) - len(scene.modelled))
+    assert sorted(scene.modelled + list(scene.peripheral) + scene.beyond_caps) == sorted(people)
+    planner = robot_planner()
+    planner.reset()
+    result = planner.plan(scene.observation)
+    v, omega = result.unicycle_command()
+    limits = planner.params.limits
+    assert limits.v_min <= v <= limits.v_max and abs(omega) <= limits.omega_max
+    assert np.all(np.isfinite(result.robot_states))
+
+
+def test_an_id_that_reappears_far_away_is_where_it_is_now_and_its_jump_is_told():
+    inputs = crowd_inputs({'people/a': (2.0, 0.0, math.pi, 0.8)})
+    assert inputs.set_pose('people/a', (52.0, 0.0, math.pi), 0, 10 * S) == pytest.approx(50.0)
+    scene = inputs.observation(10 * S, AGEING, selection=PeopleSelection(4, 20, 25, 0.1))
+    assert scene.observation.human_states[0, 0] == 52.0
+
+
+def test_people_added_at_run_time_are_tracked_and_forgotten_and_not_waited_for_in_lockstep():
+    inputs = inputs_with(('human',))
+    inputs.add_track('people/a')
+    assert inputs.agent_ids == ['human', 'people/a']
+    hear(inputs, 'human', (5.0, 0.0, math.pi), 0.0, speed=0.5, stamp=0)
+    # lockstep waits for the fixed ids only: nobody says when a found person is complete
+    assert inputs.complete_state_stamp() == 0
+    inputs.remove_track('people/a')
+    inputs.remove_track('human')              # a fixed id is never removed
+    assert inputs.agent_ids == ['human'] and list(inputs.tracks) == ['human']
+
+
+def test_people_in_the_graph_are_pose_topics_of_their_type_and_the_rest_is_said():
+    graph = people_in_graph('/people/', {
+        '/people/a/pose': [PERSON_TOPICS['pose']], '/people/a/twist': [PERSON_TOPICS['twist']],
+        '/people/b/pose': ['std_msgs/msg/String'],
+        '/people/c/twist': ['geometry_msgs/msg/Twist'],
+        '/people/a/predicted_path': ['nav_msgs/msg/Path'],       # ours: not a person topic
+        '/people/gone/pose': [],                                  # only our subscription
+        '/people/g/x/pose': [PERSON_TOPICS['pose']],              # not one name token
+        '/peoplex/d/pose': [PERSON_TOPICS['pose']], '/odom': ['nav_msgs/msg/Odometry']})
+    assert graph.alive == ['a']
+    assert graph.problems == [
+        '/people/b/pose has a publisher of std_msgs/msg/String, not '
+        'geometry_msgs/msg/PoseStamped',
+        '/people/c/twist has a publisher of geometry_msgs/msg/Twist, not '
+        'geometry_msgs/msg/TwistStamped']
+    assert people_in_graph('/people/', {}) == GraphPeople([], [])

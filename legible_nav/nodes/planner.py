@@ -10,7 +10,8 @@ Subscriptions only store the latest valid message; planning happens in one place
   for exactly that answer before it steps, so a ROS run repeats the in-process episode.
 
 Topics (relative names, so namespaces and remaps work): subscribes ``odom``, ``goal_pose``,
-``<id>/pose``, ``<id>/twist``, ``<id>/goal_pose``, and what is in the way: ``scan``
+``<id>/pose``, ``<id>/twist``, ``<id>/goal_pose`` (of the fixed ids, and of every person
+found under ``people_namespace``: see ``_discover_people``), and what is in the way: ``scan``
 (sensor_msgs/LaserScan), ``costmap`` (nav_msgs/OccupancyGrid, as Nav2's local costmap) and a
 route on ``plan`` (nav_msgs/Path, as Nav2's planner server publishes it); publishes
 ``cmd_vel``, ``local_plan`` (Nav2's name for a controller's own plan),
@@ -56,6 +57,7 @@ from legible_nav.core.occupancy import grid_points, laser_points, placed_points,
 from legible_nav.core.params import METHODS, PlannerParams
 from legible_nav.core.planner import goal_blocked, Planner
 from legible_nav.core.route import RouteFollower
+from legible_nav.core.selection import PeopleSelection
 from legible_nav.evaluation.metrics import PLANNER_STATUS_SUFFIX, timing_stats
 from legible_nav.nodes import conversions as conv
 from legible_nav.nodes.commands import braking_command, command_within_limits, LimitedCommand
@@ -64,7 +66,8 @@ from legible_nav.nodes.node_tools import (GOAL_QOS, quiet_after_shutdown,
                                           release_freed_memory, subscribe_goal, Throttle)
 from legible_nav.nodes.ros_params import (declare_planner_parameters, PlannerNodeParams,
                                           split_changes, updated)
-from legible_nav.nodes.tracks import LatestInputs, Scene, TrackAgeing
+from legible_nav.nodes.tracks import (FORGOTTEN, LatestInputs, overlaps, people_in_graph,
+                                      Scene, TrackAgeing)
 from legible_nav.sim.policies import make_robot_policy
 from legible_nav.sim.scenarios import load_scenario_file
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -100,6 +103,8 @@ NEAR_GOAL_M = 3.0
 CLOCK_STALL_S = 1.0
 #: A scan of more beams than this is warned about (its points are thinned all the same).
 MAX_SCAN_BEAMS = 10_000
+#: A person's pose this far (m) from its last one is a jump (a reused id?): warned about.
+PERSON_JUMP_M = 5.0
 #: m between the samples of the route ahead checked against the obstacles.
 ROUTE_CHECK_SPACING = 0.1
 #: An obstacle this near (m) the robot is named when its goal counts as blocked.
@@ -133,6 +138,9 @@ class PlanningStats:
         self.held: list[str] = []           # agents it kept clear of as obstacles
         self.careful: list[str] = []        # agents forgotten within hold_time
         self.left_out: list[str] = []       # agents too far to take part in the last plan
+        self.over_cap: list[str] = []       # fresh people not modelled: max_modelled_humans
+        self.beyond_caps: list[str] = []    # people in no role: too many
+        self.overlaps: list[str] = []       # people on the robot or on each other
         self.inconvenience: dict[str, float] = {}   # the last plan's, by track id
         self.guard = ''                     # the last step's command guard action
         self.safety = ''                    # the last step's safety layer action
@@ -163,6 +171,7 @@ class PlanningStats:
         """Keep which agent took which part in the step, by track id."""
         self.modelled, self.peripheral = list(scene.modelled), list(scene.peripheral)
         self.held, self.careful = list(scene.held), list(scene.careful)
+        self.over_cap, self.beyond_caps = list(scene.over_cap), list(scene.beyond_caps)
         self.left_out = scene.track_ids(result.diagnostics.left_out) if result else []
         # a person left out as too far took no part in the plan
         self.modelled = [n for n in self.modelled if n not in self.left_out]
@@ -197,6 +206,9 @@ class PlanningStats:
             'agents_constant_velocity': ','.join(self.peripheral),
             'agents_held': ','.join(self.held),
             'agents_left_out': ','.join(self.left_out),
+            'humans_over_cap': ','.join(self.over_cap),
+            'people_beyond_caps': ','.join(self.beyond_caps),
+            'people_overlapping': '; '.join(self.overlaps),
             'careful_period': bool(self.careful), 'agents_careful': ','.join(self.careful),
             'guard': self.guard, 'safety': self.safety,
             'guard_brake_steps': self.guard_actions['brake'],
@@ -342,6 +354,12 @@ class PlannerCore:
         self._last_mode = WAITING
         self._last_reason = 'no odometry yet'
         self.inputs = LatestInputs(settings.humans, settings.peripheral)
+        self.selection = PeopleSelection(settings.max_modelled_humans,
+                                         settings.max_peripheral_humans,
+                                         self.core_params.horizon, self.core_params.dt)
+        # people found under people_namespace: id -> (subscriptions, predicted_path, since)
+        self.people: dict[str, tuple[list, Any, int]] = {}
+        self._make_publisher = make_publisher
         self.static = ObstacleInputs()
         self.goal_progress = GoalProgress()
         self.blocked = ''              # why the goal counts as blocked ('' = it does not)
@@ -375,14 +393,7 @@ class PlannerCore:
         self._costmap_topic = subs[3].topic_name
         self._latched_costmap = None
         for name in self.inputs.agent_ids:
-            subs += [self.create_subscription(PoseStamped, f'{name}/pose',
-                                              lambda m, n=name: self._on_pose(n, m),
-                                              qos_profile_sensor_data),
-                     self.create_subscription(TwistStamped, f'{name}/twist',
-                                              lambda m, n=name: self._on_twist(n, m),
-                                              qos_profile_sensor_data),
-                     subscribe_goal(self, f'{name}/goal_pose',
-                                    lambda m, n=name: self._on_human_goal(n, m))]
+            subs += self._track_subscriptions(name)
         self.own_subscriptions = subs
         self.own_timers: list = []
 
@@ -399,6 +410,9 @@ class PlannerCore:
         self.own_timers.append(self.create_timer(1.0, self._publish_diagnostics, clock=steady))
         self.own_timers.append(self.create_timer(1.0, self._watch_costmap_publishers,
                                                  clock=steady))
+        if settings.people_namespace:
+            self.own_timers.append(self.create_timer(1.0, self._discover_people,
+                                                     clock=steady))
         self.active = True
 
     def log_started(self) -> None:
@@ -424,6 +438,7 @@ class PlannerCore:
         for pub in self.own_publishers:
             destroy_publisher(pub)
         self.own_subscriptions, self.own_publishers, self.pred_pubs = [], [], {}
+        self.people = {}
         self._latched_costmap = None
         self.policy = None
         release_freed_memory()
@@ -463,6 +478,11 @@ class PlannerCore:
     def _use_settings(self, settings: PlannerNodeParams, core_params: PlannerParams) -> None:
         """Take the node's own settings, and the track ageing they and the core radius give."""
         self.settings = settings
+        if hasattr(self, 'selection'):
+            sel, p = self.selection, core_params
+            sel.max_modelled, sel.max_peripheral = (settings.max_modelled_humans,
+                                                    settings.max_peripheral_humans)
+            sel.horizon, sel.dt = p.horizon, p.dt
         # each agent's own radius: half the planner's collision radius of two agents
         self.agent_radius = 0.5 * core_params.ego.collision_radius
         self.ageing = TrackAgeing(settings.human_timeout, settings.human_drop_timeout,
@@ -547,12 +567,77 @@ class PlannerCore:
         self.static.goal_pose = self.inputs.goal = goal
         self._on_input()
 
+    def _track_subscriptions(self, name: str) -> list:
+        """Subscribe a track's <name>/pose, <name>/twist and <name>/goal_pose."""
+        return [self.create_subscription(PoseStamped, f'{name}/pose',
+                                         lambda m, n=name: self._on_pose(n, m),
+                                         qos_profile_sensor_data),
+                self.create_subscription(TwistStamped, f'{name}/twist',
+                                         lambda m, n=name: self._on_twist(n, m),
+                                         qos_profile_sensor_data),
+                subscribe_goal(self, f'{name}/goal_pose',
+                               lambda m, n=name: self._on_human_goal(n, m))]
+
+    @quiet_after_shutdown
+    def _discover_people(self) -> None:
+        """
+        Track the people of the graph under people_namespace; drop those gone.
+
+        A person comes with a PoseStamped publisher on <namespace>/<id>/pose (our own
+        subscription keeps a topic in the graph, so a topic without a publisher is gone). It
+        is dropped -- its subscriptions and predicted_path publisher destroyed -- once its
+        pose is older than human_drop_timeout (or none came for that long) and its pose has
+        no publisher; its track still ages (held, careful) and is forgotten after that.
+        """
+        settings = self.settings
+        ns = settings.people_namespace
+        prefix = self.resolve_topic_name(ns).rstrip('/') + '/'
+        types = {topic: [info.topic_type for info in self.get_publishers_info_by_topic(topic)]
+                 for topic, _ in self.get_topic_names_and_types() if topic.startswith(prefix)}
+        graph = people_in_graph(prefix, types)
+        if graph.problems:
+            self._warn('people topics', f'{len(graph.problems)} topic(s) under {prefix} '
+                                        f'ignored: {"; ".join(graph.problems[:5])}')
+        now = self._now_ns()
+        fixed = set(self.inputs.human_ids + self.inputs.peripheral_ids)
+        alive = {f'{ns.rstrip("/")}/{person}' for person in graph.alive} - fixed
+        for name in sorted(alive - set(self.people)):
+            self.inputs.add_track(name)
+            pub = self._make_publisher(Path, f'{name}/predicted_path', 10)
+            # a managed node's publisher made while it is active starts disabled
+            getattr(pub, 'on_activate', lambda state: None)(None)
+            subs = self._track_subscriptions(name)
+            self.own_subscriptions += subs
+            self.own_publishers.append(pub)
+            self.pred_pubs[name] = pub
+            self.people[name] = (subs, pub, now)
+        for name, (subs, pub, since) in list(self.people.items()):
+            seen = self.inputs.tracks[name].pose_received
+            if name in alive or (now - (seen or since)) / NS_PER_S <= \
+                    settings.human_drop_timeout:
+                continue
+            for sub in subs:
+                self.own_subscriptions.remove(sub)
+                self.destroy_subscription(sub)
+            self.own_publishers.remove(pub)
+            getattr(self, 'destroy_lifecycle_publisher', self.destroy_publisher)(pub)
+            del self.people[name], self.pred_pubs[name]
+        for name in list(self.inputs.discovered):
+            track = self.inputs.tracks[name]
+            if name not in self.people and (track.pose_received is None or self.ageing.stage(
+                    (now - track.pose_received) / NS_PER_S) == FORGOTTEN):
+                self.inputs.remove_track(name)
+
     def _on_pose(self, name: str, msg: PoseStamped) -> None:
         topic = f'{name}/pose'
         xy_yaw = self._converted(topic, _track_pose, msg, self.settings.frame_id, topic)
         if xy_yaw is None:
             return
-        self.inputs.set_pose(name, xy_yaw, conv.stamp_to_ns(msg.header.stamp), self._now_ns())
+        moved = self.inputs.set_pose(name, xy_yaw, conv.stamp_to_ns(msg.header.stamp),
+                                     self._now_ns())
+        if moved > PERSON_JUMP_M:
+            self._warn('person jump', f'{topic} jumped {moved:.1f} m from its last pose (a '
+                                      f'reused id?): taken as where the person is now')
         self._on_input()
 
     def _on_twist(self, name: str, msg: TwistStamped) -> None:
@@ -915,6 +1000,19 @@ class PlannerCore:
 
     def _report_tracks(self, scene: Scene) -> None:
         """Log when agents start being held as obstacles and when a careful period starts/ends."""
+        self.stats.overlaps = overlaps(scene, 2.0 * self.agent_radius)
+        if self.stats.overlaps:
+            self._warn('people overlap', f'{"; ".join(self.stats.overlaps[:5])}'
+                                         f'{"; ..." if len(self.stats.overlaps) > 5 else ""}')
+        if scene.beyond_caps:
+            self._warn('people beyond caps', (
+                f'{len(scene.modelled) + len(scene.peripheral) + len(scene.beyond_caps)} '
+                f'people tracked: {len(scene.modelled)} modelled (max_modelled_humans '
+                f'{self.settings.max_modelled_humans}), {len(scene.peripheral)} at constant '
+                f'velocity (max_peripheral_humans {self.settings.max_peripheral_humans}); '
+                f'{len(scene.beyond_caps)} that interact least with the plan take no part in '
+                f'it: {", ".join(scene.beyond_caps[:10])}'
+                f'{", ..." if len(scene.beyond_caps) > 10 else ""}'))
         newly_held = [name for name in scene.held if name not in self.stats.held]
         if newly_held:
             self.get_logger().warning(
@@ -946,7 +1044,10 @@ class PlannerCore:
         state set) calls it once its inputs are there: odometry and a goal.
         """
         settings = self.settings
-        scene = self.inputs.observation(self._now_ns(), self.ageing, self.walls)
+        last = self.stats.last_result
+        scene = self.inputs.observation(self._now_ns(), self.ageing, self.walls,
+                                        self.selection,
+                                        last.robot_states if last is not None else None)
         scene, static, goal_problem = self._with_static_obstacles(scene)
         self._report_tracks(scene)
         result, command, mode, reason = self._plan(scene)
@@ -972,11 +1073,12 @@ class PlannerCore:
         """Publish the robot's plan and every agent's predicted path."""
         dt, frame_id = result.dt, self.settings.frame_id
         self.plan_pub.publish(conv.states_to_path(result.robot_states, stamp, frame_id, dt))
-        for name, states in zip(scene.modelled, result.human_states):
-            self.pred_pubs[name].publish(conv.states_to_path(states, stamp, frame_id, dt))
         horizon = len(result.robot_states) - 1
-        for name, states in scene.peripheral_predictions(horizon, dt).items():
-            self.pred_pubs[name].publish(conv.states_to_path(states, stamp, frame_id, dt))
+        paths = {**dict(zip(scene.modelled, result.human_states)),
+                 **scene.peripheral_predictions(horizon, dt)}
+        for name, states in paths.items():
+            if name in self.pred_pubs:      # (a person dropped since its scene was made)
+                self.pred_pubs[name].publish(conv.states_to_path(states, stamp, frame_id, dt))
 
     def _publish_markers(self, stamp, scene: Scene | None = None) -> None:
         header = Header(stamp=stamp, frame_id=self.settings.frame_id)
@@ -1005,6 +1107,9 @@ class PlannerCore:
         values['route_points'] = len(route.points) if route is not None else 0
         values['route_to_go_m'] = route.length - route.progress if route is not None else None
         values['route_blocked'] = static.route_blocked
+        values['people_discovered'] = ','.join(self.people)
+        values['people_tracked'] = len(self.inputs.tracks)
+        values['max_modelled_humans'] = self.settings.max_modelled_humans
         return values
 
     def diagnostic_status(self) -> tuple[int, str]:

@@ -44,6 +44,8 @@ ROS_NONE = -1.0
 CHANGE = 'legible_nav.change'
 READ_ONLY = 'read only'          # rclpy refuses a change
 RESTART = 'restart'              # the node refuses a change: it takes effect on a restart
+#: A relative or absolute ROS namespace: name tokens (no leading digit, no '__') between '/'.
+ROS_NAMESPACE = re.compile(r'/?(?!\d)(?!\w*__)\w+(/(?!\d)(?!\w*__)\w+)*', re.ASCII)
 #: The planning deadline (ms) of a robot: a command every 100 ms at 10 Hz with time to
 #: spare. The paper's presets have none (0), as the offline experiments run them.
 ROBOT_MAX_PLANNING_MS = 80.0
@@ -92,6 +94,19 @@ class PlannerNodeParams:
         (), doc='ids of agents predicted at constant velocity, never modelled as responding '
         '(held and forgotten as humans are once older than human_drop_timeout)',
         change=RESTART)
+    people_namespace: str = _node_field(
+        'people', doc='people appearing at run time: every <namespace>/<id>/pose '
+        '(PoseStamped) in the ROS graph is tracked with its <id>/twist (TwistStamped) and '
+        '<id>/goal_pose, checked once a second, and its subscriptions are dropped once its '
+        "pose has no publisher and is older than human_drop_timeout; '' = none",
+        change=RESTART)
+    max_modelled_humans: int = _node_field(
+        4, 0, 100, doc='at most this many people are modelled (IBR), those that interact '
+        "most with the robot's plan (closest approach and its time, with hysteresis); the "
+        'others are predicted at constant velocity')
+    max_peripheral_humans: int = _node_field(
+        20, 0, 1000, doc='at most this many more people are predicted at constant velocity, '
+        'those that interact most; the rest take no part in the step (warned)')
     rate_hz: float = _node_field(10.0, 0.1, 100.0, doc='planning rate (Hz)', change=RESTART)
     cmd_vel_stamped: bool = _read_only(True, 'publish cmd_vel as TwistStamped (as Nav2 '
                                        'enable_stamped_cmd_vel, and as lockstep needs); '
@@ -135,6 +150,10 @@ class PlannerNodeParams:
                                  f'topic prefix such as "human")')
         if len(set(ids)) != len(ids):
             raise ValueError('parameters humans and peripheral: ids must be unique')
+        if self.people_namespace and not ROS_NAMESPACE.fullmatch(self.people_namespace):
+            raise ValueError(f'parameter people_namespace = {self.people_namespace!r} is not '
+                             f'a ROS namespace (tokens of letters, digits and _, not starting '
+                             f"with a digit, '/'-separated, e.g. 'people' or '/crowd/people')")
         if len(self.scan_pose) != 3:
             raise ValueError(f'parameter scan_pose = {list(self.scan_pose)} must be [x, y, yaw]')
         if self.lockstep and not self.cmd_vel_stamped:

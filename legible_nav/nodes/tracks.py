@@ -20,6 +20,13 @@ agent id -- and turns them into the core's Observation, ageing the tracks on the
 
 A new pose makes the track live again at once. In lockstep every state set carries one
 stamp and is planned for at once, so nothing ages.
+
+Besides the fixed ids, tracks come and go at run time (``add_track``, ``remove_track``: the
+node's people discovery). With a ``PeopleSelection`` the observation models at most its
+``max_modelled`` of the fresh tracks, those that interact most with the robot's plan, and
+predicts at most ``max_peripheral`` more at constant velocity (``core.selection``); the
+Scene says who was beyond the caps.
+
 Headings are unwrapped against the last one handed to the planner: a pose quaternion gives
 them in (-pi, pi], the planner needs them continuous.
 """
@@ -28,12 +35,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+import re
 from typing import Sequence
 
 from legible_nav.core.datatypes import Observation, Wall
 from legible_nav.core.planar import unwrap_yaw
 from legible_nav.core.prediction import (constant_velocity_state, constant_velocity_states,
                                          inferred_goal)
+from legible_nav.core.selection import PeopleSelection, robot_path
 import numpy as np
 
 
@@ -120,6 +129,8 @@ class Scene:
     peripheral: dict[str, np.ndarray] = field(default_factory=dict)   # id -> state now
     held: dict[str, np.ndarray] = field(default_factory=dict)   # id -> obstacle [x, y, r]
     careful: list[str] = field(default_factory=list)   # forgotten ids still making it careful
+    over_cap: list[str] = field(default_factory=list)  # fresh, not modelled: max_modelled
+    beyond_caps: list[str] = field(default_factory=list)   # in no role: too many people
 
     def track_ids(self, labels: Sequence[str]) -> list[str]:
         """
@@ -155,12 +166,25 @@ class LatestInputs:
         self.odom_received: int | None = None        # node clock, ns
         self.robot_yaw_used: float | None = None
         self.goal: np.ndarray | None = None          # [x, y, heading]
+        self.discovered: list[str] = []               # ids added at run time
         self.tracks = {name: Track() for name in self.agent_ids}
 
     @property
     def agent_ids(self) -> list[str]:
-        """Every tracked id: the humans, then the peripheral agents."""
-        return self.human_ids + self.peripheral_ids
+        """Every tracked id: the humans, those added at run time, the peripheral agents."""
+        return self.human_ids + self.discovered + self.peripheral_ids
+
+    def add_track(self, name: str) -> None:
+        """Track a human that appeared at run time (a track already there is kept)."""
+        if name not in self.tracks:
+            self.tracks[name] = Track()
+            self.discovered.append(name)
+
+    def remove_track(self, name: str) -> None:
+        """Forget a track added at run time."""
+        if name in self.discovered:
+            self.discovered.remove(name)
+            del self.tracks[name]
 
     def set_odometry(self, state: np.ndarray, stamp_ns: int, received_ns: int) -> None:
         """Keep the robot's [x, y, yaw, v], its header stamp and when it arrived."""
@@ -169,12 +193,15 @@ class LatestInputs:
         self.odom_received = received_ns
 
     def set_pose(self, name: str, xy_yaw: tuple[float, float, float], stamp_ns: int,
-                 received_ns: int) -> None:
-        """Keep an agent's pose, its header stamp and when it arrived."""
+                 received_ns: int) -> float:
+        """Keep an agent's pose, its stamp and when it arrived; return how far (m) it moved."""
         track = self.tracks[name]
+        moved = 0.0 if track.xy_yaw is None else math.hypot(xy_yaw[0] - track.xy_yaw[0],
+                                                            xy_yaw[1] - track.xy_yaw[1])
         track.xy_yaw = xy_yaw
         track.pose_stamp = stamp_ns
         track.pose_received = received_ns
+        return moved
 
     def set_velocity(self, name: str, velocity: PlanarVelocity, stamp_ns: int) -> None:
         """Keep an agent's velocity and its header stamp."""
@@ -191,11 +218,16 @@ class LatestInputs:
         return float(np.hypot(*(self.robot_state[:2] - self.goal[:2])))
 
     def complete_state_stamp(self) -> int | None:
-        """Return the odometry stamp when every track's pose and twist carry it, else None."""
+        """
+        Return the odometry stamp when every fixed track's pose and twist carry it, else None.
+
+        Tracks added at run time are not waited for (nobody says when one is complete).
+        """
         stamp = self.odom_stamp
         if stamp is None:
             return None
-        for track in self.tracks.values():
+        for name in self.human_ids + self.peripheral_ids:
+            track = self.tracks[name]
             if track.pose_stamp != stamp or track.twist_stamp != stamp:
                 return None
         return stamp
@@ -204,17 +236,20 @@ class LatestInputs:
         """Return the goals that arrived for the named agents (those without one left out)."""
         return {n: self.tracks[n].goal for n in names if self.tracks[n].goal is not None}
 
-    def observation(self, now_ns: int, ageing: TrackAgeing,
-                    walls: Sequence[Wall] = ()) -> Scene:
+    def observation(self, now_ns: int, ageing: TrackAgeing, walls: Sequence[Wall] = (),
+                    selection: PeopleSelection | None = None,
+                    robot_plan: np.ndarray | None = None) -> Scene:
         """
         Build the core's Observation from the latest inputs (odometry and goal needed).
 
         Marks the headings it hands over as used (the next ones are unwrapped against them).
+        With a selection, its caps decide who is modelled and who is predicted, ranked
+        against robot_plan (the robot's last planned states, None: straight ahead).
         """
         robot = self.robot_state.copy()
         robot[2] = unwrap_yaw(robot[2], self.robot_yaw_used)
         self.robot_yaw_used = float(robot[2])
-        humans, goals, names = [], [], []
+        fresh: dict[str, np.ndarray] = {}
         peripheral: dict[str, np.ndarray] = {}
         held: dict[str, np.ndarray] = {}
         careful: list[str] = []
@@ -227,9 +262,7 @@ class LatestInputs:
             if stage == MODELLED:
                 state = track.state()
                 track.yaw_used = float(state[2])
-                humans.append(state)
-                goals.append(track.goal if track.goal is not None else inferred_goal(state))
-                names.append(name)
+                fresh[name] = state
             elif stage == CONSTANT_VELOCITY:
                 # Where it would be now at constant velocity.
                 state = track.state()
@@ -239,10 +272,84 @@ class LatestInputs:
                 held[name] = np.array([*track.xy_yaw[:2], ageing.held_radius(age)])
             elif stage == CAREFUL:
                 careful.append(name)
+        over_cap: list[str] = []
+        beyond: list[str] = []
+        if selection is not None and fresh.keys() | peripheral.keys():
+            path = robot_path(robot, robot_plan, selection.horizon, selection.dt)
+            choice = selection.choose(path, fresh, peripheral)
+            now = {**fresh, **peripheral}
+            fresh = {name: fresh[name] for name in choice.modelled}
+            peripheral = {name: now[name] for name in choice.peripheral}
+            over_cap, beyond = choice.over_cap, choice.left_out
+        names = list(fresh)
+        humans = list(fresh.values())
+        goals = [self.tracks[n].goal if self.tracks[n].goal is not None else inferred_goal(s)
+                 for n, s in fresh.items()]
         obs = Observation(
             robot_state=robot, robot_goal=self.goal.copy(),
             human_states=np.array(humans).reshape(-1, 4),
             human_goals=np.array(goals).reshape(len(humans), 3) if humans else None,
             peripheral_states=np.array(list(peripheral.values())).reshape(-1, 4),
             walls=walls, obstacles=np.array(list(held.values())).reshape(-1, 3))
-        return Scene(obs, names, peripheral, held, careful)
+        return Scene(obs, names, peripheral, held, careful, over_cap, beyond)
+
+
+#: The topics of a person under the people namespace, by the last token, and their types.
+PERSON_TOPICS = {'pose': 'geometry_msgs/msg/PoseStamped',
+                 'twist': 'geometry_msgs/msg/TwistStamped',
+                 'goal_pose': 'geometry_msgs/msg/PoseStamped'}
+#: A person's id: one ROS name token.
+PERSON_ID = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
+
+
+@dataclass(frozen=True)
+class GraphPeople:
+    """The people a graph shows under a namespace, and the topics that do not fit."""
+
+    alive: list[str]                       # ids whose pose has a publisher of its type
+    problems: list[str]                    # what is ignored, and why
+
+
+def people_in_graph(prefix: str, publisher_types: dict[str, list[str]]) -> GraphPeople:
+    """
+    Return the people under prefix ('/people/') from {topic: its publishers' types}.
+
+    A person is <prefix><id>/pose with a PoseStamped publisher; a person topic with a
+    publisher of another type, or an id that is not a name token, is a problem (ignored).
+    """
+    alive, problems = [], []
+    for topic in sorted(publisher_types):
+        if not topic.startswith(prefix):
+            continue
+        person, _, kind = topic[len(prefix):].rpartition('/')
+        expected = PERSON_TOPICS.get(kind)
+        if expected is None or '/' in person:
+            continue          # not a person's topic (its predicted_path, say)
+        if not PERSON_ID.fullmatch(person):
+            problems.append(f'{topic}: {person!r} is not a name token')
+            continue
+        types = publisher_types[topic]
+        wrong = sorted(set(types) - {expected})
+        if wrong:
+            problems.append(f'{topic} has a publisher of {", ".join(wrong)}, not {expected}')
+        if kind == 'pose' and expected in types:
+            alive.append(person)
+    return GraphPeople(alive, problems)
+
+
+#: m: two tracks nearer than this are at one point (a person tracked twice?).
+SAME_POINT_M = 0.05
+
+
+def overlaps(scene: Scene, collision_radius: float) -> list[str]:
+    """Say which people of a scene are within collision_radius of the robot, or at one point."""
+    obs = scene.observation
+    names = scene.modelled + list(scene.peripheral)
+    xy = np.concatenate([obs.human_states[:, :2], obs.peripheral_states[:, :2]])
+    out = [f'{names[i]} is {d:.2f} m from the robot, within the collision radius '
+           f'{collision_radius:g} m' for i, d in enumerate(np.hypot(*(xy - obs.robot_state[:2]).T))
+           if d < collision_radius]
+    gaps = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))
+    out += [f'{names[i]} and {names[j]} are at one point ({gaps[i, j]:.2f} m apart)'
+            for i, j in zip(*np.nonzero(np.triu(gaps < SAME_POINT_M, 1)))]
+    return out
