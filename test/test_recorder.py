@@ -332,7 +332,8 @@ def test_the_simulators_scan_costmap_and_route_are_recorded_one_scan_in_scan_eve
     assert [(p.pose.position.x, p.pose.position.y) for p in plan.poses] == list(room.route)
     # Every state's odom is recorded; of the scans, one per three states.
     states = [stamp(m) for m in by_topic['/odom']]
-    scans = [stamp(m) for m in by_topic['/scan']]
+    # (a state's scan is sent just before it: the last scan may beat its state to the stop)
+    scans = [stamp(m) for m in by_topic['/scan'] if states[0] <= stamp(m) <= states[-1]]
     assert len(states) >= 12 and len(scans) >= 4, (len(states), len(scans))
     assert set(scans) <= set(states)
     steps = np.diff([states.index(s) for s in scans])

@@ -68,9 +68,14 @@ def test_a_negative_duration_or_tolerance_keeps_the_scenarios_and_zero_never_end
 
 
 def test_one_human_mode_serves_every_human_and_a_list_gives_one_each():
-    assert human_models('ibr', 3) == ('ibr', 'ibr', 'ibr')
-    assert human_models('ibr, teleop', 2) == ('ibr', 'teleop')
-    assert human_models('teleop', 0) == ()
+    assert human_models('ibr', [None] * 3) == ('ibr', 'ibr', 'ibr')
+    assert human_models('ibr, teleop', [None, None]) == ('ibr', 'teleop')
+    assert human_models('teleop', []) == ()
+
+
+def test_one_human_mode_leaves_the_scenario_file_s_own_models_and_a_list_overrides_them():
+    assert human_models('ibr', ['orca', None, 'sfm']) == ('orca', 'ibr', 'sfm')
+    assert human_models('ibr,oc,teleop', ['orca', None, 'sfm']) == ('ibr', 'oc', 'teleop')
 
 
 @pytest.mark.parametrize('mode, n_humans, message', [
@@ -81,7 +86,7 @@ def test_one_human_mode_serves_every_human_and_a_list_gives_one_each():
 ])
 def test_an_unknown_mode_or_a_list_of_the_wrong_length_is_refused(mode, n_humans, message):
     with pytest.raises(ValueError) as err:
-        human_models(mode, n_humans)
+        human_models(mode, [None] * n_humans)
     assert str(err.value) == message
 
 

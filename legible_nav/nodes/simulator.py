@@ -164,8 +164,9 @@ def declare_settings(node: Node) -> SimulatorSettings:
     dt = declare(node, 'dt', 0.1, 'simulation step (s)', low=1e-3, high=1.0, read_only=True)
     models = human_models(declare(
         node, 'human_mode', 'ibr', 'how every human moves: teleop or a model '
-        f"({', '.join(HUMAN_MODELS)}); a comma-separated list gives one per human",
-        read_only=True), n_h)
+        f"({', '.join(HUMAN_MODELS)}), for those without a model in the scenario file; a "
+        'comma-separated list gives one per human',
+        read_only=True), [h.model for h in scenario.humans])
     seed = declare(node, 'seed', 0, 'seed of the human control noise', low=0, high=2**31 - 1,
                    read_only=True)
     noise = declare(node, 'noise', DEFAULT_NOISE, 'human control noise: u (1 + noise xi)',

@@ -141,11 +141,18 @@ def episode_scenario(scenario: Scenario, robot: AgentSpec, humans: tuple[AgentSp
     return dataclasses.replace(scenario, **changes), duration == 0
 
 
-def human_models(human_mode: str, n_humans: int) -> tuple[str, ...]:
-    """Return each human's model of parameter human_mode: one for all, or a list of them."""
+def human_models(human_mode: str, file_models: Sequence[str | None]) -> tuple[str, ...]:
+    """
+    Return each human's model of parameter human_mode: one for all, or a list of them.
+
+    file_models: each human's ``model:`` in the scenario file (None: none given). One mode
+    serves the humans without one; a list gives every human's, as the in-process episode's
+    ``--human`` does.
+    """
+    n_humans = len(file_models)
     models = [m.strip() for m in human_mode.split(',')]
     if len(models) == 1:
-        models = models * n_humans
+        models = [own or models[0] for own in file_models]
     for m in models:
         if m != TELEOP and m not in HUMAN_MODELS:
             raise ValueError(f'parameter human_mode = {human_mode!r}: unknown mode {m!r}; '
