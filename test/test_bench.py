@@ -11,8 +11,10 @@ import time
 
 from legible_nav.core.planner import Planner
 from legible_nav.core.qp import TrajectoryQP
-from legible_nav.evaluation.bench_problems import (Episode, MOST_HUMANS, problem_set,
-                                                   record_episode)
+from legible_nav.evaluation.bench_problems import (CROWD_PERIPHERAL, CROWD_RADIUS,
+                                                   crowd_scenario, Episode, MOST_HUMANS,
+                                                   problem_set, QUICK_CROWD_HUMANS,
+                                                   QUICK_SCALING_STEPS, record_episode)
 from legible_nav.evaluation.bench_qp import observed_solves, split_ours
 from legible_nav.evaluation.metrics import timing_stats
 from legible_nav.sim.scenarios import head_on, load_scenario_file
@@ -29,8 +31,8 @@ ORIGINAL_SOLVE, ORIGINAL_SOLVE_BLOCKS = TrajectoryQP.solve, TrajectoryQP.solve_b
 def quick_bench():
     env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
     tic = time.perf_counter()
-    out = subprocess.run([sys.executable, '-m', 'legible_nav', 'bench', '--quick', '--json'],
-                         cwd=REPO_ROOT, env=env, capture_output=True, text=True,
+    out = subprocess.run([sys.executable, '-m', 'legible_nav', 'bench', '--quick', '--json',
+                          '--crowd'], cwd=REPO_ROOT, env=env, capture_output=True, text=True,
                          timeout=3 * QUICK_LIMIT_S)
     elapsed = time.perf_counter() - tic
     assert out.returncode == 0, out.stderr
@@ -75,6 +77,22 @@ def test_scaling_has_one_row_per_case(quick_bench):
     assert len(rows) == len(cases)
     for row in rows:
         assert positive(row['median_ms']) and row['p95_ms'] >= row['median_ms']
+
+
+def test_crowd_cases_time_a_circle_crossing_of_the_modelled_people(quick_bench):
+    result, _ = quick_bench
+    rows = result['crowd']
+    assert {(r['humans'], r['peripheral']) for r in rows} == set(
+        itertools.product(QUICK_CROWD_HUMANS, CROWD_PERIPHERAL))
+    assert all(positive(r['median_ms']) and r['steps'] == QUICK_SCALING_STEPS for r in rows)
+    crowd = crowd_scenario(16, 20, seed=0)
+    assert len(crowd.humans) == 16 and len(crowd.peripheral) == 20
+    for person in crowd.humans:
+        start, goal = np.array(person.start[:2]), np.array(person.goal[:2])
+        # on the circle, walking through its centre to the opposite point, clear of the robot
+        assert np.hypot(*(start - (5.0, 0.0))) == pytest.approx(CROWD_RADIUS)
+        assert np.allclose(start + goal, (10.0, 0.0))
+        assert np.hypot(*start) >= 0.95
 
 
 def test_every_qp_answer_is_within_2mm_of_the_exact_qp_answer():

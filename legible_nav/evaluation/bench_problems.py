@@ -32,6 +32,12 @@ SCALING_PERIPHERAL = (0, 4, 16)
 SCALING_HORIZONS = (25, 50)
 SCALING_STEPS = 30                 # closed-loop steps per scaling case
 QUICK_SCALING_STEPS = 3
+# Crowd cases (``bench --crowd``): a circle crossing of this many modelled people, among
+# this many peripheral agents, at the first horizon; the quick set keeps the first two.
+CROWD_HUMANS = (1, 2, 4, 8, 12, 16)
+QUICK_CROWD_HUMANS = (1, 8)
+CROWD_PERIPHERAL = (0, 20)
+CROWD_RADIUS = 6.0                 # m: the people's circle round the middle of the robot's way
 
 
 @dataclass
@@ -94,6 +100,27 @@ def problem_set(quick: bool, seed: int) -> list[tuple[Scenario, str, int, int | 
     return cases
 
 
+def crowd_scenario(humans: int, peripheral: int, seed: int) -> Scenario:
+    """
+    Build a crowd case: a circle crossing of ``humans`` people across the robot's way.
+
+    The people stand evenly on a CROWD_RADIUS circle round (5, 0), half a spacing off the
+    robot's line, each walking at 1 m/s through the centre to the opposite point; the robot
+    goes from (0, 0) to (10, 0) through the middle; ``peripheral`` agents as in the scaling
+    cases.
+    """
+    centre = np.array([5.0, 0.0])
+    people = []
+    for k in range(humans):
+        angle = 2.0 * math.pi * (k + 0.5) / humans
+        start = centre + CROWD_RADIUS * np.array([math.cos(angle), math.sin(angle)])
+        people.append(AgentSpec.make([start[0], start[1], angle + math.pi, 1.0],
+                                     list(2.0 * centre - start)))
+    base = scaling_scenario(0, peripheral, seed)
+    return dataclasses.replace(base, name=f'crowd h{humans} p{peripheral}',
+                               humans=tuple(people))
+
+
 def scaling_scenario(humans: int, peripheral: int, seed: int) -> Scenario:
     """
     Build a scaling case: the robot among walking humans and peripheral agents.
@@ -135,3 +162,15 @@ def scaling_cases(quick: bool, seed: int
                 scenario = dataclasses.replace(scaling_scenario(n_h, n_p, seed),
                                                duration=(steps + 1) * params.dt)
                 yield n_h, n_p, horizon, params, scenario
+
+
+def crowd_cases(quick: bool, seed: int
+                ) -> Iterator[tuple[int, int, int, PlannerParams, Scenario]]:
+    """Yield (humans, peripheral, horizon, params, scenario) of every crowd case."""
+    steps = QUICK_SCALING_STEPS if quick else SCALING_STEPS
+    params = method_preset('ours')
+    for n_h in QUICK_CROWD_HUMANS if quick else CROWD_HUMANS:
+        for n_p in CROWD_PERIPHERAL:
+            scenario = dataclasses.replace(crowd_scenario(n_h, n_p, seed),
+                                           duration=(steps + 1) * params.dt)
+            yield n_h, n_p, params.horizon, params, scenario

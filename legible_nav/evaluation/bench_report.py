@@ -75,6 +75,9 @@ def report(r: dict[str, Any]) -> str:
         lines += _by_problem_lines(r['by_problem'])
     if 'scaling' in r:
         lines += _scaling_lines(r['scaling'])
+    if 'crowd' in r:
+        lines += ['crowd cases: a circle crossing of the modelled people (constant velocity)']
+        lines += _scaling_lines(r['crowd'])
     if 'split_ms_per_step' in r:
         lines += _table('| where a step goes (OSQP clocks, no profiler; medians) | ms per step |',
                         (f'| {k} | {v:.2f} |' for k, v in r['split_ms_per_step'].items()))

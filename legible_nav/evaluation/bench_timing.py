@@ -188,10 +188,15 @@ def _against_reference(ours_steps: list[StepRecord], ours_ms: np.ndarray,
     return out
 
 
-def scaling(quick: bool, seed: int) -> list[dict[str, Any]]:
-    """Closed-loop planning time of this package per (humans, peripheral, horizon) case."""
+def scaling(quick: bool, seed: int, cases: Callable = scaling_cases) -> list[dict[str, Any]]:
+    """
+    Closed-loop planning time of this package per (humans, peripheral, horizon) case.
+
+    cases: ``scaling_cases`` or ``crowd_cases`` (bench_problems); the people walk at constant
+    velocity.
+    """
     rows = []
-    for n_h, n_p, horizon, params, scenario in scaling_cases(quick, seed):
+    for n_h, n_p, horizon, params, scenario in cases(quick, seed):
         policy = _StepTimer(Planner(params))
         run_episode(scenario, policy, 'constant_velocity', seed=seed, method='ours')
         # the first step sets up every QP (a one-off per episode): not a typical step

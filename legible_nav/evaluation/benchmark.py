@@ -39,9 +39,10 @@ from typing import Any
 
 from legible_nav.core.planner import Planner
 from legible_nav.evaluation.bench_obstacles import compare_rows, obstacle_episodes
-from legible_nav.evaluation.bench_problems import (problem_set, QUICK_HEAD_ON_RUNS,
-                                                   QUICK_SCALING_STEPS, QUICK_STEPS,
-                                                   record_episode)
+from legible_nav.evaluation.bench_problems import (crowd_cases, CROWD_HUMANS,
+                                                   CROWD_PERIPHERAL, problem_set,
+                                                   QUICK_HEAD_ON_RUNS, QUICK_SCALING_STEPS,
+                                                   QUICK_STEPS, record_episode)
 from legible_nav.evaluation.bench_qp import profile_ours, qp_accuracy, split_ours
 from legible_nav.evaluation.bench_report import machine, plot_distribution, report
 from legible_nav.evaluation.bench_timing import compare, compare_safety, replay, scaling
@@ -73,6 +74,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='add the obstacle cases: a furnished room with two people, seen '
                         'as a 360-beam scan and as a costmap, with 0, 1, 3 and 5 obstacle rows '
                         'per step (the cost of a row)')
+    parser.add_argument('--crowd', action='store_true',
+                        help='add the crowd cases: a circle crossing of '
+                        f"{', '.join(map(str, CROWD_HUMANS))} modelled people among "
+                        f"{' or '.join(map(str, CROWD_PERIPHERAL))} peripheral agents")
     parser.add_argument('--node', type=int, default=0, metavar='STEPS',
                         help='also time the ROS planner node end to end (timer to cmd_vel) '
                         'for this many planning steps against the simulator node (needs '
@@ -99,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
         result['safety'] = compare_safety(episodes)
     if args.obstacles:
         result['obstacles'] = compare_rows(obstacle_episodes(args.quick, args.seed), replay)
+    if args.crowd:
+        result['crowd'] = scaling(args.quick, args.seed, crowd_cases)
     if args.plot:
         result['plot'] = plot_distribution(
             ours_ms, ref_ms, args.plot, ours_cpu, ref_cpu,
