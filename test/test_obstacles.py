@@ -133,3 +133,31 @@ def test_ray_cast_adds_discs_and_leaves_out_what_is_beyond_max_range():
     # from inside a circle the ray leaves through its far side
     assert circle.ray_cast(np.array([5.0, 0.0]), np.array([0.0]), 10.0)[0] == \
         pytest.approx(1.0)
+
+
+def test_an_ibr_round_builds_every_agent_s_rows_in_one_call_each_solve_then_finds_them(
+        monkeypatch):
+    from legible_nav.core.datatypes import Observation
+    from legible_nav.core.params import method_preset
+    from legible_nav.core.planner import Planner
+
+    params = method_preset('ours')
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 0.8], robot_goal=[8.0, 0.0],
+                      human_states=[[6.0, 1.5, math.pi, 0.8], [5.0, -2.0, 1.2, 0.8]],
+                      human_goals=[[0.0, 1.5], [6.0, 4.0]],
+                      obstacle_points=np.array([[3.0, 0.6, 0.3], [4.0, -0.8, 0.0]]))
+    calls = []
+    halfplanes = StaticObstacles.halfplanes
+
+    def counted(self, positions, *args, **kwargs):
+        calls.append(np.asarray(positions).ndim)
+        return halfplanes(self, positions, *args, **kwargs)
+
+    monkeypatch.setattr(StaticObstacles, 'halfplanes', counted)
+    planner = Planner(params)
+    planner.plan(obs)
+    calls.clear()
+    planner.plan(obs)
+    # one call per ideal SCP iteration and per IBR round, each for all three agents
+    assert 0 < len(calls) <= params.ego.ideal_iterations + params.ibr_rounds
+    assert all(ndim == 3 for ndim in calls)

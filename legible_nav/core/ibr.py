@@ -18,7 +18,8 @@ import time
 from legible_nav.core.conditioning import nearer_far_agents
 from legible_nav.core.deadline import Deadline
 from legible_nav.core.inconvenience import inconvenience_budget, relative_inconvenience
-from legible_nav.core.obstacles import NO_OBSTACLES, StaticObstacles, StaticRows
+from legible_nav.core.obstacles import (NO_OBSTACLES, rows_at_many, StaticObstacles,
+                                        StaticRows)
 from legible_nav.core.params import PlannerParams
 from legible_nav.core.scp import (AgentOptimizer, shifted_guess, SideBySideIdeals, SolveLog,
                                   straight_line_guess, Trajectory)
@@ -52,6 +53,18 @@ class IBRProblem:
     other_walls: np.ndarray | StaticRows
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))   # [x, y, radius]
     static: StaticObstacles = NO_OBSTACLES     # the geometry behind the StaticRows
+    # each modelled agent's other_walls, with a row cache of its own (StaticRows.own)
+    human_walls: list = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        walls = self.other_walls
+        self.human_walls = [walls.own() if isinstance(walls, StaticRows) else walls
+                            for _ in range(len(self.other_states))]
+
+    @property
+    def walls(self) -> list[np.ndarray | StaticRows]:
+        """Return every agent's walls, the ego's first."""
+        return [self.ego_walls] + self.human_walls
 
     def obstacle_positions(self, horizon: int) -> np.ndarray:
         """Return the obstacles as (K, N+1, 2) positions: where they are, at every step."""
@@ -208,8 +221,7 @@ class IBRSolver:
                 [self.name] + [opt.name for opt in self.other_opts[:n_h]],
                 np.concatenate([problem.x0[None], problem.other_states]),
                 np.concatenate([problem.goal[None], problem.other_goals]),
-                [problem.ego_walls] + [problem.other_walls] * n_h,
-                [ego_guess] + guesses, log)
+                problem.walls, [ego_guess] + guesses, log)
             deadline.ideals_s = time.perf_counter() - tic
             if together is not None:
                 return together[0], together[1:], set()
@@ -222,7 +234,7 @@ class IBRSolver:
         for i in range(n_h):
             if deadline.fits_before_ego_follower(ideal_s):
                 ideals.append(self.other_opts[i].solve_ideal(
-                    problem.other_states[i], problem.other_goals[i], problem.other_walls,
+                    problem.other_states[i], problem.other_goals[i], problem.human_walls[i],
                     guesses[i], log))
             else:
                 ideals.append(guesses[i])
@@ -247,6 +259,10 @@ class IBRSolver:
             if (n_h or avoided) else np.zeros((0, p.horizon + 1, 2))
         fixed = nearer_far_agents(fixed, ego.states[:, :2])     # well-scaled rows
         n_agents = n_h + len(problem.peripheral)
+        if len(problem.static):
+            # every agent's rows at its latest plan, where its follower solve linearises,
+            # in one call: each solve then finds them kept (StaticRows.at)
+            rows_at_many(problem.walls, np.stack([ego.states] + [o.states for o in others]))
         tic = time.perf_counter()
         if not pinned_to_ideal(budgets[0]):
             ego = self.ego_opt.solve_follower(
@@ -268,7 +284,7 @@ class IBRSolver:
             fixed_i = nearer_far_agents(np.stack(fixed_i + avoided, 0),
                                         others[i].states[:, :2])
             others[i] = self.other_opts[i].solve_follower(
-                problem.other_states[i], problem.other_goals[i], problem.other_walls,
+                problem.other_states[i], problem.other_goals[i], problem.human_walls[i],
                 fixed_i, others[i], budgets[i + 1], log,
                 radii=problem.radii(p.other.collision_radius, n_agents))
             deadline.other_follower_s[i] = time.perf_counter() - tic

@@ -17,6 +17,7 @@ in front and slides along the surface instead of jumping through it).
 from __future__ import annotations
 
 from collections.abc import Sequence
+import dataclasses
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -371,12 +372,23 @@ class StaticRows:
         """Count the rows per step: walls, then obstacle rows."""
         return len(self.walls) + self.n_rows
 
-    def at(self, lin_states: np.ndarray) -> np.ndarray:
-        """Return (W + n_rows, N, 3) rows for the linearisation lin_states (N+1, 4)."""
-        positions = lin_states[:, :2]
+    def own(self) -> StaticRows:
+        """Return the same rows with a row cache of their own: one agent's."""
+        return dataclasses.replace(self, _last=[])
+
+    def _kept(self, positions: np.ndarray) -> np.ndarray | None:
+        """Return the rows kept for positions within REUSE_ROWS of the last ones, or None."""
         if self._last and self._last[0].shape == positions.shape and \
                 float(np.abs(self._last[0] - positions).max()) < REUSE_ROWS:
             return self._last[1]
+        return None
+
+    def at(self, lin_states: np.ndarray) -> np.ndarray:
+        """Return (W + n_rows, N, 3) rows for the linearisation lin_states (N+1, 4)."""
+        positions = lin_states[:, :2]
+        kept = self._kept(positions)
+        if kept is not None:
+            return kept
         n_steps = len(lin_states) - 1
         walls = np.broadcast_to(self.walls[:, None, :], (len(self.walls), n_steps, 3))
         found = self.obstacles.halfplanes(positions[1:], positions[0], self.clearance,
@@ -397,12 +409,17 @@ def rows_at_many(walls: Sequence[np.ndarray | StaticRows], lin_states: np.ndarra
     Return ``rows_at`` of each agent (lin_states (B, N+1, 4)), the obstacle rows in one call.
 
     Agents whose StaticRows share their obstacles and row count (the ideal problems side by
-    side) have their rows built together: one query of the geometry instead of one each.
+    side, every agent of an IBR round) have their rows built together: one query of the
+    geometry instead of one each. Each agent's StaticRows keeps its rows (``at``): give each
+    agent its own (``StaticRows.own``).
     """
     out: list[np.ndarray | None] = [None] * len(walls)
     groups: dict[tuple[int, int], list[int]] = {}
     for i, w in enumerate(walls):
-        if isinstance(w, StaticRows) and w.n_rows and len(w.obstacles):
+        kept = w._kept(lin_states[i, :, :2]) if isinstance(w, StaticRows) else None
+        if kept is not None:
+            out[i] = kept
+        elif isinstance(w, StaticRows) and w.n_rows and len(w.obstacles):
             groups.setdefault((id(w.obstacles), w.n_rows), []).append(i)
         else:
             out[i] = rows_at(w, lin_states[i])
