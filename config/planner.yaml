@@ -87,7 +87,7 @@
     #   check_termination: 5
     #   polishing: false
     #   budget_iterations: 6            # most budget corrections per solve
-    #   early_tolerance: 0.001          # ideal problems' early SCP iterations, among obstacles
+    #   early_tolerance: 0.001          # among obstacles: SCP iterations, IBR rounds but the last
     safety:                         # the safety behaviour beyond the paper
       # On: the robot-facing default, what the node runs with or without this file. The
       # paper's presets, as the `episode` and `experiment` commands run them, have it off.

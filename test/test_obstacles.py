@@ -161,3 +161,34 @@ def test_an_ibr_round_builds_every_agent_s_rows_in_one_call_each_solve_then_find
     # one call per ideal SCP iteration and per IBR round, each for all three agents
     assert 0 < len(calls) <= params.ego.ideal_iterations + params.ibr_rounds
     assert all(ndim == 3 for ndim in calls)
+
+
+def test_among_obstacles_ibr_rounds_before_the_last_take_the_early_tolerance(monkeypatch):
+    from legible_nav.core.datatypes import Observation
+    from legible_nav.core.osqp_session import OSQPSession
+    from legible_nav.core.params import method_preset
+    from legible_nav.core.planner import Planner
+
+    params = method_preset('ours')
+    early = params.solver.early_tolerance
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 0.8], robot_goal=[8.0, 0.0],
+                      human_states=[[6.0, 1.5, math.pi, 0.8], [5.0, -2.0, 1.2, 0.8]],
+                      human_goals=[[0.0, 1.5], [6.0, 4.0]],
+                      obstacle_points=np.array([[3.0, 0.6, 0.3]]))
+    used = []
+    solve = OSQPSession.solve
+
+    def recording(session):
+        used.append(session.tolerance)
+        return solve(session)
+
+    monkeypatch.setattr(OSQPSession, 'solve', recording)
+    Planner(params).plan(obs)
+    n_ideal = params.ego.ideal_iterations
+    assert used[:n_ideal] == [early] * (n_ideal - 1) + [None]
+    rounds = used[n_ideal:]
+    # the first K - 1 rounds (three agents each) early, the last at the full tolerance
+    first_full = rounds.index(None)
+    assert first_full >= 3 * (params.ibr_rounds - 1)
+    assert set(rounds[:first_full]) == {early} and set(rounds[first_full:]) == {None}
+    assert len(rounds) - first_full >= 3

@@ -173,6 +173,11 @@ class IBRSolver:
                 break
             round_start = time.perf_counter()
             previous = [ego.states] + [o.states for o in others]
+            # among static obstacles a round before the last only places the next one's
+            # linearisations: solved to the early tolerance (docs/deviations.md #53)
+            early = len(problem.static) and k < p.ibr_rounds - 1
+            for opt in [self.ego_opt] + self.other_opts:
+                opt.tolerance = p.solver.early_tolerance if early else None
             ego, skipped = self._round(problem, ego, others, budgets, guessed, deadline, log)
             skipped_responses += skipped
             deadline_hit = deadline_hit or skipped > 0
@@ -184,6 +189,8 @@ class IBRSolver:
                 if moved < p.ibr_tolerance:
                     break
 
+        for opt in [self.ego_opt] + self.other_opts:
+            opt.tolerance = None
         self._previous_ego = ego if ego.ok else None
         return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
                          budgets=budgets,

@@ -210,12 +210,12 @@ class SolverSettings:
     polishing: bool = field(default=False, metadata=spec(doc='OSQP solution polishing'))
     budget_iterations: int = field(default=6, metadata=spec(
         1, 100, doc='most SQP corrections of the budget per solve'))
-    # among static obstacles, the ideal problems' SCP iterations before the last only place
-    # the next linearisation (deviation #53, docs/performance.md)
+    # among static obstacles, the ideal problems' SCP iterations and the IBR rounds before
+    # the last only place the next linearisation (deviation #53, docs/performance.md)
     early_tolerance: float = field(default=1e-3, metadata=spec(
         0.0, 1.0, low_open=True,
-        doc="OSQP tolerance of the ideal problems' SCP iterations before the last, among "
-            'static obstacles'))
+        doc="OSQP tolerance, among static obstacles, of the ideal problems' SCP iterations "
+            'and the IBR rounds before the last'))
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -305,6 +305,8 @@ class AgentOptimizer(SCPAgent):
         super().__init__(name, cost, limits, horizon, dt, settings, wall_slack_weight)
         self._qps: dict[tuple[str, int, int, bool], TrajectoryQP] = {}
         self._no_others = np.zeros((0, horizon + 1, 2))
+        # the OSQP tolerance of the next solves (None: the settings'; IBRSolver._round)
+        self.tolerance: float | None = None
 
     def reset(self) -> None:
         """Drop warm starts (new episode)."""
@@ -320,6 +322,7 @@ class AgentOptimizer(SCPAgent):
             qp = TrajectoryQP(QPShape(self.horizon, n_others, n_walls, budget), self.cost,
                               self.limits, self.dt, self.settings, self.wall_slack_weight)
             self._qps[key] = qp
+        qp.session.tolerance = self.tolerance
         return qp
 
     def _log(self, log: SolveLog | None, kind: str, sol: QPSolution) -> None:
