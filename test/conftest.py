@@ -176,3 +176,19 @@ def ros_node(ros_env: dict[str, str]) -> Iterator[RosTestNode]:
         yield node
     finally:
         node.close()
+
+
+@pytest.fixture
+def osqp_tolerances(monkeypatch) -> list:
+    """Record the tolerance of every OSQP solve from now on (None: the settings' own)."""
+    from legible_nav.core.osqp_session import OSQPSession
+
+    used: list = []
+    solve = OSQPSession.solve
+
+    def recording(session):
+        used.append(session.tolerance)
+        return solve(session)
+
+    monkeypatch.setattr(OSQPSession, 'solve', recording)
+    return used

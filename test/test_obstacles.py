@@ -163,9 +163,8 @@ def test_an_ibr_round_builds_every_agent_s_rows_in_one_call_each_solve_then_find
     assert all(ndim == 3 for ndim in calls)
 
 
-def test_among_obstacles_ibr_rounds_before_the_last_take_the_early_tolerance(monkeypatch):
+def test_among_obstacles_ibr_rounds_before_the_last_take_the_early_tolerance(osqp_tolerances):
     from legible_nav.core.datatypes import Observation
-    from legible_nav.core.osqp_session import OSQPSession
     from legible_nav.core.params import method_preset
     from legible_nav.core.planner import Planner
 
@@ -175,14 +174,7 @@ def test_among_obstacles_ibr_rounds_before_the_last_take_the_early_tolerance(mon
                       human_states=[[6.0, 1.5, math.pi, 0.8], [5.0, -2.0, 1.2, 0.8]],
                       human_goals=[[0.0, 1.5], [6.0, 4.0]],
                       obstacle_points=np.array([[3.0, 0.6, 0.3]]))
-    used = []
-    solve = OSQPSession.solve
-
-    def recording(session):
-        used.append(session.tolerance)
-        return solve(session)
-
-    monkeypatch.setattr(OSQPSession, 'solve', recording)
+    used = osqp_tolerances
     Planner(params).plan(obs)
     n_ideal = params.ego.ideal_iterations
     assert used[:n_ideal] == [early] * (n_ideal - 1) + [None]

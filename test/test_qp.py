@@ -4,7 +4,6 @@ import cvxpy as cp
 from legible_nav.core import dynamics
 from legible_nav.core.inconvenience import convenience, convenience_hessian
 from legible_nav.core.obstacles import StaticObstacles, StaticRows
-from legible_nav.core.osqp_session import OSQPSession
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
 from legible_nav.core.qp import TrajectoryQP
 from legible_nav.core.qp_layout import QPShape
@@ -292,27 +291,22 @@ def test_wall_rows_are_hard_without_slack_and_a_soft_twin_takes_walls_that_canno
     assert np.abs(sol.states[1:, 1]).max() < 0.02
 
 
-def _ideals_among_obstacles(monkeypatch, early_tolerance):
+def _ideals_among_obstacles(used, early_tolerance):
     """Two agents' ideals past a pillar, side by side: each solve's tolerance and the plans."""
     settings = SolverSettings(early_tolerance=early_tolerance)
     ideals = SideBySideIdeals([AgentCost(), AgentCost()], LIMITS, N, DT, settings, 1e4)
     pillar = StaticObstacles(np.array([[3.0, 0.1, 0.4]]))
     x0, goals, _, guesses = _ideal_inputs()
     walls = [StaticRows(np.zeros((0, 3)), pillar, 0.5, 3, 1.0) for _ in range(2)]
-    used = []
-    solve = OSQPSession.solve
-
-    def recording(session):
-        used.append(session.tolerance)
-        return solve(session)
-
-    monkeypatch.setattr(OSQPSession, 'solve', recording)
-    return used, ideals.solve(['robot', 'human'], x0, goals, walls, guesses)
+    used.clear()
+    plans = ideals.solve(['robot', 'human'], x0, goals, walls, guesses)
+    return list(used), plans
 
 
-def test_ideal_iterations_before_the_last_among_obstacles_take_the_early_tolerance(monkeypatch):
-    used, plans = _ideals_among_obstacles(monkeypatch, 1e-3)
+def test_ideal_iterations_before_the_last_among_obstacles_take_the_early_tolerance(
+        osqp_tolerances):
+    used, plans = _ideals_among_obstacles(osqp_tolerances, 1e-3)
     assert len(used) >= 2 and used == [1e-3] * (len(used) - 1) + [None]
-    _, tight = _ideals_among_obstacles(monkeypatch, SolverSettings().eps_abs)
+    _, tight = _ideals_among_obstacles(osqp_tolerances, SolverSettings().eps_abs)
     for plan, exact in zip(plans, tight):
         assert plan.ok and np.abs(plan.states[:, :2] - exact.states[:, :2]).max() < 0.05
