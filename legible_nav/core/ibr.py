@@ -167,30 +167,29 @@ class IBRSolver:
         deadline_hit = bool(guessed)
         skipped_responses = 0
         round_start = time.perf_counter()
-        for k in range(p.ibr_rounds):
-            if k > 0 and not deadline.fits_again(round_start):
-                deadline_hit = True
-                break
-            round_start = time.perf_counter()
-            previous = [ego.states] + [o.states for o in others]
-            # among static obstacles a round before the last only places the next one's
-            # linearisations: solved to the early tolerance (docs/deviations.md #53)
-            early = len(problem.static) and k < p.ibr_rounds - 1
-            for opt in [self.ego_opt] + self.other_opts:
-                opt.tolerance = p.solver.early_tolerance if early else None
-            ego, skipped = self._round(problem, ego, others, budgets, guessed, deadline, log)
-            skipped_responses += skipped
-            deadline_hit = deadline_hit or skipped > 0
-            rounds = k + 1
-            if p.ibr_tolerance > 0:
-                now = [ego.states] + [o.states for o in others]
-                moved = max(float(np.max(np.abs(a[:, :2] - b[:, :2])))
-                            for a, b in zip(now, previous))
-                if moved < p.ibr_tolerance:
+        try:
+            for k in range(p.ibr_rounds):
+                if k > 0 and not deadline.fits_again(round_start):
+                    deadline_hit = True
                     break
-
-        for opt in [self.ego_opt] + self.other_opts:
-            opt.tolerance = None
+                round_start = time.perf_counter()
+                previous = [ego.states] + [o.states for o in others]
+                # among static obstacles a round before the last only places the next one's
+                # linearisations: solved to the early tolerance (docs/deviations.md #53)
+                early = len(problem.static) and k < p.ibr_rounds - 1
+                self._solve_to(p.solver.early_tolerance if early else None)
+                ego, skipped = self._round(problem, ego, others, budgets, guessed, deadline, log)
+                skipped_responses += skipped
+                deadline_hit = deadline_hit or skipped > 0
+                rounds = k + 1
+                if p.ibr_tolerance > 0:
+                    now = [ego.states] + [o.states for o in others]
+                    moved = max(float(np.max(np.abs(a[:, :2] - b[:, :2])))
+                                for a, b in zip(now, previous))
+                    if moved < p.ibr_tolerance:
+                        break
+        finally:
+            self._solve_to(None)     # (also after a Ctrl-C or an error mid-round)
         self._previous_ego = ego if ego.ok else None
         return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
                          budgets=budgets,
@@ -198,6 +197,11 @@ class IBRSolver:
                                                            ideals),
                          rounds=rounds, log=log, deadline_hit=deadline_hit,
                          skipped_ideals=len(guessed), skipped_responses=skipped_responses)
+
+    def _solve_to(self, tolerance: float | None) -> None:
+        """Let the optimisers' next solves take this OSQP tolerance (None: the settings')."""
+        for opt in [self.ego_opt] + self.other_opts:
+            opt.tolerance = tolerance
 
     def _ideals(self, problem: IBRProblem, deadline: Deadline, log: SolveLog
                 ) -> tuple[Trajectory, list[Trajectory], set[int]]:

@@ -211,11 +211,12 @@ class SideBySideIdeals:
             if per_step:
                 rows = np.stack([np.broadcast_to(r[:, None], (len(r), self.horizon, 3))
                                  if r.ndim == 2 else r for r in rows_at_many(walls, states)])
-                # Among static obstacles an iteration before the last only moves the point
-                # the next one linearises at (and re-chooses its rows) about: it is solved
-                # to the looser early tolerance (deviation #53, docs/performance.md).
-                last = it == self.iterations - 1
-                qp.session.tolerance = None if last else self.settings.early_tolerance
+            # Among static obstacles an iteration before the last only moves the point the
+            # next one linearises at (and re-chooses its rows) about: it is solved to the
+            # looser early tolerance (deviation #53, docs/performance.md). Set at every
+            # iteration, so a solve that failed early leaves no loose tolerance behind.
+            early = per_step and it < self.iterations - 1
+            qp.session.tolerance = self.settings.early_tolerance if early else None
             states, controls, sols = qp.solve_blocks(x0, goals, states, controls, rows)
             _record(log, label, 'ideal', sols[0])    # (status and counts are the QP's)
             if sols[0].status not in SOLVED_STATUSES:
