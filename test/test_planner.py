@@ -291,6 +291,37 @@ def test_the_node_default_ends_ibr_once_a_round_moves_no_plan_more_than_its_tole
                                             ibr_tolerance=0.5)).ibr_tolerance == 0.5
 
 
+def _ideal_qps_along_own_plan(params, steps=5):
+    """Ideal QPs of each step, the robot moved along its plan toward a goal up and ahead."""
+    planner = Planner(params)
+    robot = np.array([0.0, 0.0, 0.0, 0.8])
+    counts = []
+    for _ in range(steps):
+        result = planner.plan(Observation(robot_state=robot, robot_goal=[6.0, 3.0],
+                                          human_states=[[2.0, 3.0, math.pi / 2, 0.0]],
+                                          human_goals=[[2.0, 3.0]]))
+        counts.append(sum(s.kind == 'ideal' for s in result.diagnostics.qp_stats))
+        robot = result.robot_states[1].copy()
+    return counts, planner
+
+
+def test_the_node_default_starts_each_ideal_at_the_last_one_and_stops_once_it_settles():
+    node = robot_facing(method_preset('ours'))
+    assert node.warm_ideals and not method_preset('ours').warm_ideals
+    iterations = node.ego.ideal_iterations
+    warm, planner = _ideal_qps_along_own_plan(node)
+    # the first step has no last ideal; from the third on one SCP iteration settles
+    assert warm[0] == iterations and max(warm[2:]) < iterations
+    # the paper's schedule: every iteration, from straight lines
+    cold, _ = _ideal_qps_along_own_plan(dataclasses.replace(node, warm_ideals=False))
+    assert cold == [iterations] * 5
+    # a last ideal that starts far from the agent (another person in its place) is no guess
+    fallback = straight_line_guess(np.array([9.0, 9.0, 0.0, 0.0]), [9.0, 12.0], N, DT)
+    assert planner.ibr._ideal_guess(1, np.array([9.0, 9.0, 0.0, 0.0]), fallback) is fallback
+    assert planner.ibr._ideal_guess(1, np.array([2.0, 3.0, math.pi / 2, 0.0]),
+                                    fallback) is not fallback
+
+
 def test_an_optimiser_keeps_only_its_most_recently_used_qp_shapes():
     from legible_nav.core.qp_cache import MAX_SHAPES, ShapeCache
     from legible_nav.core.scp import AgentOptimizer

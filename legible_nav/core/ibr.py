@@ -13,6 +13,7 @@ predictions every agent avoids but nobody models as responding. Under a deadline
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 import time
 
 from legible_nav.core.conditioning import nearer_far_agents
@@ -21,8 +22,8 @@ from legible_nav.core.inconvenience import inconvenience_budget, relative_inconv
 from legible_nav.core.obstacles import (NO_OBSTACLES, rows_at_many, StaticObstacles,
                                         StaticRows)
 from legible_nav.core.params import PlannerParams
-from legible_nav.core.scp import (AgentOptimizer, REAL_TIME_SCREEN_DISTANCE, SCREEN_DISTANCE,
-                                  shifted_guess, SideBySideIdeals, SolveLog,
+from legible_nav.core.scp import (AgentOptimizer, IDEAL_SETTLED, REAL_TIME_SCREEN_DISTANCE,
+                                  SCREEN_DISTANCE, shifted_guess, SideBySideIdeals, SolveLog,
                                   straight_line_guess, Trajectory)
 import numpy as np
 
@@ -32,6 +33,10 @@ import numpy as np
 # ideal (c >= 0, least there), and the SQP on such a budget stalls: its row's gradient
 # vanishes at the ideal, and OSQP runs to its iteration limit on the rows that follow.
 PINNED_BUDGET = 1e-6
+# A last ideal plan is the guess of an agent's ideal problem (``warm_ideals``) only while
+# its next state is this near (m) the agent's measured position: farther, its place among
+# the modelled agents now holds somebody else.
+IDEAL_GUESS_REACH = 0.5
 
 
 def screen_distance(params: PlannerParams) -> float:
@@ -122,6 +127,9 @@ class IBRSolver:
         self.other_opts: list[AgentOptimizer] = []
         self.ideals = self._side_by_side_ideals()
         self._previous_ego: Trajectory | None = None
+        # the last step's ideal plans, the ego's first (``warm_ideals``: the guesses of the
+        # next step's ideal problems); None where a plan failed or was a guess
+        self._previous_ideals: list[Trajectory | None] = []
 
     def _optimizer(self, name: str, cost) -> AgentOptimizer:
         p = self.params
@@ -147,6 +155,7 @@ class IBRSolver:
         self.ego_opt.reset()
         self.other_opts = []
         self._previous_ego = None
+        self._previous_ideals = []
         if self.ideals is not None:
             self.ideals.reset()
 
@@ -241,6 +250,12 @@ class IBRSolver:
             ego_guess = shifted_guess(self._previous_ego, problem.x0, dt)
         guesses = [straight_line_guess(problem.other_states[i], problem.other_goals[i],
                                        n_steps, dt, omega_max) for i in range(n_h)]
+        if p.warm_ideals:
+            # each ideal problem from where its last answer, one step on, left it; its SCP
+            # then ends once settled (docs/deviations.md #99)
+            ego_guess = self._ideal_guess(0, problem.x0, ego_guess)
+            guesses = [self._ideal_guess(i + 1, problem.other_states[i], guesses[i])
+                       for i in range(n_h)]
         if n_h and self.ideals is not None and \
                 deadline.fits_before_ego_follower(deadline.ideals_s):
             tic = time.perf_counter()
@@ -248,9 +263,11 @@ class IBRSolver:
                 [self.name] + [opt.name for opt in self.other_opts[:n_h]],
                 np.concatenate([problem.x0[None], problem.other_states]),
                 np.concatenate([problem.goal[None], problem.other_goals]),
-                problem.walls, [ego_guess] + guesses, log)
+                problem.walls, [ego_guess] + guesses, log,
+                settled=IDEAL_SETTLED if p.warm_ideals else None)
             deadline.ideals_s = time.perf_counter() - tic
             if together is not None:
+                self._previous_ideals = list(together)
                 return together[0], together[1:], set()
         tic = time.perf_counter()
         ego_ideal = self.ego_opt.solve_ideal(problem.x0, problem.goal, problem.ego_walls,
@@ -266,7 +283,21 @@ class IBRSolver:
             else:
                 ideals.append(guesses[i])
                 guessed.add(i)
+        self._previous_ideals = [plan if plan.ok and k - 1 not in guessed else None
+                                 for k, plan in enumerate([ego_ideal] + ideals)]
         return ego_ideal, ideals, guessed
+
+    def _ideal_guess(self, slot: int, x0: np.ndarray, fallback: Trajectory) -> Trajectory:
+        """
+        Return the guess of one agent's ideal problem: its last ideal plan, one step on.
+
+        slot: 0 the ego, i + 1 modelled agent i. The fallback (the straight-line guess)
+        where there is none or it starts farther than ``IDEAL_GUESS_REACH`` from x0.
+        """
+        last = self._previous_ideals[slot] if slot < len(self._previous_ideals) else None
+        if last is None or math.dist(last.states[1, :2], x0[:2]) > IDEAL_GUESS_REACH:
+            return fallback
+        return shifted_guess(last, x0, self.params.dt)
 
     def _round(self, problem: IBRProblem, ego: Trajectory, others: list[Trajectory],
                budgets: list[float | None], guessed: set[int], deadline: Deadline,

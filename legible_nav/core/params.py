@@ -287,6 +287,10 @@ class PlannerParams:
         0.0, 10.0, doc='stop IBR early when no plan moves more (m); 0 = never'))
     respond: bool = field(default=True, metadata=spec(
         doc='modelled humans respond to the robot (false = OC: they keep their ideal plans)'))
+    warm_ideals: bool = field(default=False, metadata=spec(
+        doc="start each step's ideal problems at the last step's ideal plans and end their "
+        'SCP once an iteration moves no plan more than 1 cm (false: from straight lines, '
+        'every iteration, as the paper)'))
     ego: AgentCost = field(default_factory=AgentCost, metadata=spec(
         doc="the agent's own problem"))
     other: AgentCost = field(default_factory=AgentCost, metadata=spec(
@@ -318,12 +322,13 @@ def robot_facing(params: PlannerParams) -> PlannerParams:
     """
     Return params as the planner node runs them by default.
 
-    The safety behaviour on, and IBR ended once a round moves no plan more than
-    ROBOT_IBR_TOLERANCE (unless params set a tolerance of their own).
+    The safety behaviour on, IBR ended once a round moves no plan more than
+    ROBOT_IBR_TOLERANCE (unless params set a tolerance of their own), and the ideal problems
+    started at the last step's ideal plans (``warm_ideals``).
     """
     tolerance = params.ibr_tolerance or ROBOT_IBR_TOLERANCE
     return replace(params, safety=replace(params.safety, enabled=True),
-                   ibr_tolerance=tolerance)
+                   ibr_tolerance=tolerance, warm_ideals=True)
 
 
 # The planner node ends IBR at its fixed point: once a round moves no agent's plan more than

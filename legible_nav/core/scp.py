@@ -51,6 +51,11 @@ CONVERGED_BUDGET = 1e-4
 # minimum it stays in. 0.2 m/s was the least that turned OC around from rest (goal 5 m
 # behind); 0.3 for margin.
 TURN_GUESS_SPEED = 0.3
+# With ``warm_ideals`` each ideal problem starts at its last ideal plan one step on, and its
+# SCP ends once an iteration moves no agent's planned positions more than this (m) from where
+# it linearised: a warm ideal is then settled after one or two iterations, a cold one takes
+# the full schedule (docs/deviations.md #99).
+IDEAL_SETTLED = 0.01
 
 
 @dataclass
@@ -79,6 +84,11 @@ def _record(log: SolveLog | None, agent: str, kind: str, sol: QPSolution) -> Non
     """Add one OSQP solve to the log (if any)."""
     if log is not None:
         log.stats.append(QPStat(agent, kind, sol.status, sol.iterations, sol.solve_ms))
+
+
+def _moved(states: np.ndarray, linearised: np.ndarray) -> float:
+    """Return how far (m, largest coordinate) any planned position moved from linearised."""
+    return float(np.max(np.abs(states[..., :2] - linearised[..., :2])))
 
 
 def _ideal_plan(sol: QPSolution) -> Trajectory:
@@ -190,13 +200,16 @@ class SideBySideIdeals:
 
     def solve(self, names: Sequence[str], x0: np.ndarray, goals: np.ndarray,
               walls: Sequence[np.ndarray | StaticRows], inits: Sequence[Trajectory],
-              log: SolveLog | None = None) -> list[Trajectory] | None:
+              log: SolveLog | None = None, settled: float | None = None
+              ) -> list[Trajectory] | None:
         """
         Every agent's ideal plan by ``self.iterations`` SCP iterations from ``inits``.
 
         x0 (B, 4), goals (B, 3), walls: each agent's (W, 3) rows or ``StaticRows`` (of one
-        count W), in ``names`` order (B >= 2). None when a QP fails: the caller then solves
-        each problem alone, so one agent's failure does not decide the others' plans.
+        count W), in ``names`` order (B >= 2). settled: end after the first iteration that
+        moves no agent's positions more than this (m); None: every iteration. None when a
+        QP fails: the caller then solves each problem alone, so one agent's failure does
+        not decide the others' plans.
         """
         n_agents = len(inits)
         n_walls = len(walls[0])
@@ -221,12 +234,16 @@ class SideBySideIdeals:
             # next one linearises at (and re-chooses its rows) about: it is solved to the
             # looser early tolerance (deviation #53, docs/performance.md). Set at every
             # iteration, so a solve that failed early leaves no loose tolerance behind.
+            # (with ``settled`` any iteration may be the last: each takes the full tolerance)
             early = per_step and it < self.iterations - 1
             qp.session.tolerance = self.settings.early_tolerance if early else None
+            linearised = states
             states, controls, sols = qp.solve_blocks(x0, goals, states, controls, rows)
             _record(log, label, 'ideal', sols[0])    # (status and counts are the QP's)
             if sols[0].status not in SOLVED_STATUSES:
                 return None
+            if settled is not None and _moved(states, linearised) < settled:
+                break
         return [_ideal_plan(sol) for sol in sols]
 
 
