@@ -64,7 +64,7 @@
     # ibr_tolerance: 0.02           # end IBR once a round moves no plan more (m); 0 = always
     #                               # K rounds, as the paper's presets (here the node's own)
     # respond: true                 # modelled humans respond to the robot (false = OC)
-    # warm_ideals: true             # ideals from the last step's, ending once settled
+    # warm_ideals: true             # people's ideals from their last, ending once settled
     #                               # (false: the paper's schedule; here the node's own)
     # wall_slack_weight: 10000.0    # weight of the wall-constraint slack
     # ego:                          # the robot's own problem

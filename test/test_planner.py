@@ -17,8 +17,8 @@ from legible_nav.core.params import (AgentCost, human_preset, Limits, method_pre
                                      robot_facing, ROBOT_IBR_TOLERANCE, SolverSettings,
                                      with_overrides)
 from legible_nav.core.planner import Planner
-from legible_nav.core.scp import (AgentOptimizer, SideBySideIdeals, straight_line_guess,
-                                  Trajectory)
+from legible_nav.core.scp import (AgentOptimizer, shifted_guess, SideBySideIdeals, SolveLog,
+                                  straight_line_guess, Trajectory)
 import numpy as np
 import pytest
 
@@ -291,35 +291,68 @@ def test_the_node_default_ends_ibr_once_a_round_moves_no_plan_more_than_its_tole
                                             ibr_tolerance=0.5)).ibr_tolerance == 0.5
 
 
-def _ideal_qps_along_own_plan(params, steps=5):
-    """Ideal QPs of each step, the robot moved along its plan toward a goal up and ahead."""
+def _ideal_guesses_along_own_plan(params, steps=3):
+    """Record the guesses of each step's side-by-side ideals, the robot on along its plan."""
     planner = Planner(params)
+    solve = planner.ibr.ideals.solve
+    guesses, ideals = [], []
+
+    def recorded(names, x0, goals, walls, inits, log=None, settled=None):
+        guesses.append([init.states.copy() for init in inits])
+        out = solve(names, x0, goals, walls, inits, log, settled)
+        ideals.append(out)
+        return out
+
+    planner.ibr.ideals.solve = recorded        # the real solve, its inputs recorded
     robot = np.array([0.0, 0.0, 0.0, 0.8])
-    counts = []
+    human = np.array([2.0, 4.0, -math.pi / 2, 0.8])
     for _ in range(steps):
         result = planner.plan(Observation(robot_state=robot, robot_goal=[6.0, 3.0],
-                                          human_states=[[2.0, 3.0, math.pi / 2, 0.0]],
-                                          human_goals=[[2.0, 3.0]]))
-        counts.append(sum(s.kind == 'ideal' for s in result.diagnostics.qp_stats))
+                                          human_states=[human], human_goals=[[2.0, -4.0]]))
         robot = result.robot_states[1].copy()
-    return counts, planner
+        human = result.human_states[0][1].copy()
+    return guesses, ideals, planner
 
 
-def test_the_node_default_starts_each_ideal_at_the_last_one_and_stops_once_it_settles():
+def _straight(states: np.ndarray) -> bool:
+    """Tell whether planned states are a straight-line guess: one heading, one speed."""
+    return bool(np.ptp(states[1:, 2]) == 0.0 and np.ptp(states[:, 3]) == 0.0)
+
+
+def test_the_node_default_starts_a_person_s_ideal_at_their_last_one_and_the_robot_s_afresh():
     node = robot_facing(method_preset('ours'))
     assert node.warm_ideals and not method_preset('ours').warm_ideals
-    iterations = node.ego.ideal_iterations
-    warm, planner = _ideal_qps_along_own_plan(node)
-    # the first step has no last ideal; from the third on one SCP iteration settles
-    assert warm[0] == iterations and max(warm[2:]) < iterations
-    # the paper's schedule: every iteration, from straight lines
-    cold, _ = _ideal_qps_along_own_plan(dataclasses.replace(node, warm_ideals=False))
-    assert cold == [iterations] * 5
-    # a last ideal that starts far from the agent (another person in its place) is no guess
+    guesses, ideals, planner = _ideal_guesses_along_own_plan(node)
+    for k in (1, 2):
+        # the person's: the last ideal one step on; the robot's: a straight-line guess
+        x0_human = guesses[k][1][0]
+        assert guesses[k][1] == pytest.approx(shifted_guess(ideals[k - 1][1], x0_human,
+                                                            DT).states)
+        assert _straight(guesses[k][0]) and not _straight(guesses[k][1])
+    cold, _, _ = _ideal_guesses_along_own_plan(dataclasses.replace(node, warm_ideals=False))
+    assert _straight(cold[1][0]) and _straight(cold[1][1])
+    # a last ideal that starts far from the person (another one in its place) is no guess
     fallback = straight_line_guess(np.array([9.0, 9.0, 0.0, 0.0]), [9.0, 12.0], N, DT)
-    assert planner.ibr._ideal_guess(1, np.array([9.0, 9.0, 0.0, 0.0]), fallback) is fallback
-    assert planner.ibr._ideal_guess(1, np.array([2.0, 3.0, math.pi / 2, 0.0]),
-                                    fallback) is not fallback
+    assert planner.ibr._ideal_guess(0, np.array([9.0, 9.0, 0.0, 0.0]), fallback) is fallback
+    assert planner.ibr._ideal_guess(0, x0_human, fallback) is not fallback
+
+
+def test_side_by_side_ideals_end_after_the_iteration_that_settles_them():
+    p = method_preset('ours')
+    robot, human = np.array([0.0, 0.0, 0.0, 0.8]), np.array([4.0, 2.0, math.pi, 0.8])
+    goals = np.array([[8.0, 0.0, 0.0], [-4.0, 2.0, math.pi]])
+    inits = [straight_line_guess(robot, goals[0], N, DT),
+             straight_line_guess(human, goals[1], N, DT)]
+
+    def iterations(settled):
+        ideals = SideBySideIdeals([p.ego, p.other], LIM, N, DT, SolverSettings(), 1e4)
+        log = SolveLog()
+        ideals.solve(['robot', 'human'], np.stack([robot, human]), goals, [np.zeros((0, 3))] * 2,
+                     inits, log, settled=settled)
+        return len(log.stats)
+
+    assert iterations(None) == iterations(1e-9) == p.ego.ideal_iterations
+    assert iterations(10.0) == 1         # every plan within 10 m of its guess: settled
 
 
 def test_an_optimiser_keeps_only_its_most_recently_used_qp_shapes():

@@ -33,9 +33,9 @@ import numpy as np
 # ideal (c >= 0, least there), and the SQP on such a budget stalls: its row's gradient
 # vanishes at the ideal, and OSQP runs to its iteration limit on the rows that follow.
 PINNED_BUDGET = 1e-6
-# A last ideal plan is the guess of an agent's ideal problem (``warm_ideals``) only while
-# its next state is this near (m) the agent's measured position: farther, its place among
-# the modelled agents now holds somebody else.
+# A last ideal plan is the guess of a modelled agent's ideal problem (``warm_ideals``) only
+# while its next state is this near (m) the agent's measured position: farther, its place
+# among the modelled agents now holds somebody else.
 IDEAL_GUESS_REACH = 0.5
 
 
@@ -127,8 +127,8 @@ class IBRSolver:
         self.other_opts: list[AgentOptimizer] = []
         self.ideals = self._side_by_side_ideals()
         self._previous_ego: Trajectory | None = None
-        # the last step's ideal plans, the ego's first (``warm_ideals``: the guesses of the
-        # next step's ideal problems); None where a plan failed or was a guess
+        # the modelled agents' last ideal plans (``warm_ideals``: the guesses of the next
+        # step's ideal problems); None where a plan failed or was a guess
         self._previous_ideals: list[Trajectory | None] = []
 
     def _optimizer(self, name: str, cost) -> AgentOptimizer:
@@ -251,10 +251,12 @@ class IBRSolver:
         guesses = [straight_line_guess(problem.other_states[i], problem.other_goals[i],
                                        n_steps, dt, omega_max) for i in range(n_h)]
         if p.warm_ideals:
-            # each ideal problem from where its last answer, one step on, left it; its SCP
-            # then ends once settled (docs/deviations.md #99)
-            ego_guess = self._ideal_guess(0, problem.x0, ego_guess)
-            guesses = [self._ideal_guess(i + 1, problem.other_states[i], guesses[i])
+            # each modelled agent's ideal problem from where its last answer, one step on,
+            # left it; the SCP then ends once settled. The ego's keeps its guess: carried on
+            # from step to step its ideal converges, and the budget it sets tightens until
+            # among a crowd the robot could afford no detour and waited (docs/deviations.md
+            # #99).
+            guesses = [self._ideal_guess(i, problem.other_states[i], guesses[i])
                        for i in range(n_h)]
         if n_h and self.ideals is not None and \
                 deadline.fits_before_ego_follower(deadline.ideals_s):
@@ -267,7 +269,7 @@ class IBRSolver:
                 settled=IDEAL_SETTLED if p.warm_ideals else None)
             deadline.ideals_s = time.perf_counter() - tic
             if together is not None:
-                self._previous_ideals = list(together)
+                self._previous_ideals = list(together[1:])
                 return together[0], together[1:], set()
         tic = time.perf_counter()
         ego_ideal = self.ego_opt.solve_ideal(problem.x0, problem.goal, problem.ego_walls,
@@ -283,18 +285,18 @@ class IBRSolver:
             else:
                 ideals.append(guesses[i])
                 guessed.add(i)
-        self._previous_ideals = [plan if plan.ok and k - 1 not in guessed else None
-                                 for k, plan in enumerate([ego_ideal] + ideals)]
+        self._previous_ideals = [plan if plan.ok and i not in guessed else None
+                                 for i, plan in enumerate(ideals)]
         return ego_ideal, ideals, guessed
 
-    def _ideal_guess(self, slot: int, x0: np.ndarray, fallback: Trajectory) -> Trajectory:
+    def _ideal_guess(self, i: int, x0: np.ndarray, fallback: Trajectory) -> Trajectory:
         """
-        Return the guess of one agent's ideal problem: its last ideal plan, one step on.
+        Return the guess of modelled agent i's ideal problem: its last ideal, one step on.
 
-        slot: 0 the ego, i + 1 modelled agent i. The fallback (the straight-line guess)
-        where there is none or it starts farther than ``IDEAL_GUESS_REACH`` from x0.
+        The fallback (the straight-line guess) where there is none or it starts farther
+        than ``IDEAL_GUESS_REACH`` from x0.
         """
-        last = self._previous_ideals[slot] if slot < len(self._previous_ideals) else None
+        last = self._previous_ideals[i] if i < len(self._previous_ideals) else None
         if last is None or math.dist(last.states[1, :2], x0[:2]) > IDEAL_GUESS_REACH:
             return fallback
         return shifted_guess(last, x0, self.params.dt)

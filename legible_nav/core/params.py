@@ -288,9 +288,9 @@ class PlannerParams:
     respond: bool = field(default=True, metadata=spec(
         doc='modelled humans respond to the robot (false = OC: they keep their ideal plans)'))
     warm_ideals: bool = field(default=False, metadata=spec(
-        doc="start each step's ideal problems at the last step's ideal plans and end their "
-        'SCP once an iteration moves no plan more than 1 cm (false: from straight lines, '
-        'every iteration, as the paper)'))
+        doc="start the modelled agents' ideal problems at their last ideal plans and end "
+        'the ideal SCP once an iteration moves no plan more than 1 cm (false: from straight '
+        'lines, every iteration, as the paper)'))
     ego: AgentCost = field(default_factory=AgentCost, metadata=spec(
         doc="the agent's own problem"))
     other: AgentCost = field(default_factory=AgentCost, metadata=spec(
@@ -323,8 +323,8 @@ def robot_facing(params: PlannerParams) -> PlannerParams:
     Return params as the planner node runs them by default.
 
     The safety behaviour on, IBR ended once a round moves no plan more than
-    ROBOT_IBR_TOLERANCE (unless params set a tolerance of their own), and the ideal problems
-    started at the last step's ideal plans (``warm_ideals``).
+    ROBOT_IBR_TOLERANCE (unless params set a tolerance of their own), and the modelled
+    agents' ideal problems started at their last ideal plans (``warm_ideals``).
     """
     tolerance = params.ibr_tolerance or ROBOT_IBR_TOLERANCE
     return replace(params, safety=replace(params.safety, enabled=True),

@@ -51,10 +51,10 @@ CONVERGED_BUDGET = 1e-4
 # minimum it stays in. 0.2 m/s was the least that turned OC around from rest (goal 5 m
 # behind); 0.3 for margin.
 TURN_GUESS_SPEED = 0.3
-# With ``warm_ideals`` each ideal problem starts at its last ideal plan one step on, and its
-# SCP ends once an iteration moves no agent's planned positions more than this (m) from where
-# it linearised: a warm ideal is then settled after one or two iterations, a cold one takes
-# the full schedule (docs/deviations.md #99).
+# With ``warm_ideals`` the ideal problems' SCP ends once an iteration moves no agent's
+# planned positions more than this (m) from where it linearised: a modelled agent's ideal,
+# started at its last one, is then settled after one or two iterations (docs/deviations.md
+# #99).
 IDEAL_SETTLED = 0.01
 
 
