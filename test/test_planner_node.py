@@ -162,7 +162,11 @@ def test_planner_publishes_bounded_commands_at_its_rate(start_node, ros_node):
         assert abs(v - ROBOT[3]) <= dv
     plan = world.plans[-1]
     assert plan.header.frame_id == 'odom' and len(plan.poses) == 26
-    assert plan.poses[0].pose.position.x == 0.0
+    # the plan starts where the robot will be when its command takes effect, at 0.5 m/s
+    # straight ahead: the odometry's age (20 Hz, 0.05 s of delivery under load) and a
+    # planning time (at most a period) on
+    start = plan.poses[0].pose.position
+    assert 0.0 < start.x <= ROBOT[3] * (0.05 + 0.1 + 0.05) and abs(start.y) < 1e-3
     assert len(world.predictions[-1].poses) == 26
     diag = world.wait_for_diag(lambda d: d.get('mode') == 'planning', 5, 'diagnostics')
     assert int(diag['plans']) > 10 and diag['humans_modelled'] == 'human'
@@ -304,7 +308,8 @@ def test_a_quiet_track_is_held_grown_then_forgotten_while_the_robot_proceeds_car
 
         stamp = feed(node, ROBOT, GOAL, {'human': (human, 0.0)})     # heard again
         assert command_of(node.plan_and_publish(stamp)) == (1.2, 0.1)
-        assert policy.seen[-1].human_states.tolist() == [human]
+        # (carried forward at 0.8 m/s over the moments since it was heard)
+        assert policy.seen[-1].human_states == pytest.approx(np.array([human]), abs=1e-3)
         values = node.diagnostic_values()
         assert values['careful_period'] is False and values['humans_modelled'] == 'human'
 

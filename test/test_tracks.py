@@ -7,6 +7,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+from legible_nav.core import dynamics
 from legible_nav.core.datatypes import Wall
 from legible_nav.core.params import method_preset, robot_facing
 from legible_nav.core.planner import Planner
@@ -25,10 +26,10 @@ ROBOT = np.array([0.0, 0.0, 0.0, 0.5])
 GOAL = np.array([10.0, 0.0, 0.0])
 
 
-def inputs_with(human_ids=('human',), peripheral_ids=()) -> LatestInputs:
-    """Make inputs with odometry and a goal; no track heard from yet."""
+def inputs_with(human_ids=('human',), peripheral_ids=(), odom_s=0.0) -> LatestInputs:
+    """Make inputs with odometry (received at odom_s) and a goal; no track heard from yet."""
     inputs = LatestInputs(human_ids, peripheral_ids)
-    inputs.set_odometry(ROBOT.copy(), 0, 0)
+    inputs.set_odometry(ROBOT.copy(), 0, int(odom_s * S))
     inputs.goal = GOAL.copy()
     return inputs
 
@@ -57,8 +58,8 @@ def test_the_ros_free_node_modules_load_neither_rclpy_nor_messages_nor_matplotli
 
 
 def test_a_fresh_human_is_modelled_with_its_goal_or_one_straight_ahead():
-    inputs = inputs_with(('human', 'other'))
-    hear(inputs, 'human', (5.0, 0.5, math.pi), 9.9, speed=0.8)
+    inputs = inputs_with(('human', 'other'), odom_s=10.0)
+    hear(inputs, 'human', (5.0, 0.5, math.pi), 10.0, speed=0.8)
     hear(inputs, 'other', (3.0, -2.0, math.pi / 2), 10.0)
     inputs.tracks['human'].goal = np.array([-5.0, 0.0, math.pi])
     scene = inputs.observation(10 * S, AGEING)
@@ -70,6 +71,25 @@ def test_a_fresh_human_is_modelled_with_its_goal_or_one_straight_ahead():
                                                 math.pi / 2])
     assert obs.robot_state.tolist() == ROBOT.tolist() and obs.robot_goal.tolist() == GOAL.tolist()
     assert obs.peripheral_states.shape == (0, 4)
+
+
+def test_in_real_time_every_state_is_carried_to_when_the_command_takes_effect():
+    inputs = inputs_with(('human',), ('cart',), odom_s=9.9)
+    hear(inputs, 'human', (5.0, 0.5, math.pi), 9.95, speed=0.8)
+    hear(inputs, 'cart', (2.0, 2.0, 0.0), 8.0, speed=0.5)      # stale: constant velocity
+    scene = inputs.observation(10 * S, AGEING, ahead_s=0.05, yaw_rate=0.4)
+    obs = scene.observation
+    # the robot 0.1 s since its odometry and 0.05 s of planning on, at 0.5 m/s turning 0.4
+    assert obs.robot_state == pytest.approx(dynamics.step_scalar(ROBOT, (0.4, 0.0), 0.15))
+    assert obs.robot_state[2] == pytest.approx(0.06) and obs.robot_state[0] > 0.07
+    # people at constant velocity for their age and the same 0.05 s
+    assert obs.human_states[0] == pytest.approx([5.0 - 0.8 * 0.1, 0.5, math.pi, 0.8])
+    assert scene.peripheral['cart'] == pytest.approx([2.0 + 0.5 * 2.05, 2.0, 0.0, 0.5])
+    # in lockstep the states are the stamp's own
+    lockstep = dataclasses.replace(AGEING, lockstep=True)
+    still = inputs.observation(10 * S, lockstep, ahead_s=0.05, yaw_rate=0.4).observation
+    assert still.robot_state.tolist() == ROBOT.tolist()
+    assert still.human_states[0].tolist() == [5.0, 0.5, math.pi, 0.8]
 
 
 def test_a_stale_human_moves_on_at_constant_velocity_until_the_drop_timeout():
@@ -281,7 +301,7 @@ def test_walls_distance_and_goals_of_the_named_agents():
 
 def crowd_inputs(people) -> LatestInputs:
     """Return inputs with odometry, a goal and people added at run time, heard at 10 s."""
-    inputs = inputs_with(())
+    inputs = inputs_with((), odom_s=10.0)
     for name, (x, y, yaw, speed) in people.items():
         inputs.add_track(name)
         hear(inputs, name, (x, y, yaw), 10.0, speed=speed)

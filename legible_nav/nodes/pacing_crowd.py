@@ -127,8 +127,9 @@ class PacingCrowd(Node):
             i = int(np.argmin(distance))
             d = float(distance[i])
             if d < self.closest:
-                # who closed in: the person's speed towards the robot, and the robot's speed
-                towards = -self.vy[i] * (self.robot[1] - self.y[i]) / max(d, 1e-9)
+                # who closed in: the person's speed towards the robot (> 0: walking at it;
+                # its velocity along the unit vector from it to the robot), and the robot's
+                towards = self.vy[i] * (self.robot[1] - self.y[i]) / max(d, 1e-9)
                 self.at_closest = {'robot_speed': v, 'person_speed_towards_robot':
                                    float(towards), 'person': f'p{i}',
                                    'robot_xy': [float(c) for c in self.robot[:2]]}

@@ -156,6 +156,11 @@ class RecentTimes:
         self._ring[self.count % len(self._ring)] = value
         self.count += 1
 
+    @property
+    def last(self) -> float:
+        """Return the newest time kept, NaN before any."""
+        return float(self._ring[(self.count - 1) % len(self._ring)]) if self.count else math.nan
+
     def recent(self) -> np.ndarray:
         """Return the times kept, oldest first (a copy)."""
         n = len(self._ring)
@@ -402,6 +407,9 @@ class PlannerCore(NamesUndeclaredParameters):
             self._configure(self.core_params)
         settings = self.settings
         self.stats = PlanningStats()
+        # the yaw rate of the last command published (what the base is executing while the
+        # next step plans: its inputs are carried forward along it, LatestInputs.observation)
+        self._commanded_omega = 0.0
         self._last_mode = WAITING
         self._last_reason = 'no odometry yet'
         self.inputs = LatestInputs(settings.humans, settings.peripheral)
@@ -910,6 +918,7 @@ class PlannerCore(NamesUndeclaredParameters):
         stamp = self.get_clock().now().to_msg()
         self.cmd_pub.publish(conv.command_message(0.0, 0.0, self.settings.cmd_vel_stamped,
                                                   stamp, self.settings.robot_frame))
+        self._commanded_omega = 0.0
         if mode != STOPPED and self.throttle.ready(f'hold {reason.split(" ")[0]}'):
             self.get_logger().warning(f'zero velocity: {reason}')
         self._publish_markers(conv.ns_to_stamp(self.inputs.odom_stamp or 0))
@@ -1145,9 +1154,14 @@ class PlannerCore(NamesUndeclaredParameters):
         """
         settings = self.settings
         last = self.stats.last_result
+        # the inputs as they will be when this step's command takes effect: about one
+        # planning time from now (the last step's, at most a period)
+        times = self.stats.planning_ms
+        ahead_s = min(times.last, 1e3 / settings.rate_hz) / 1e3 if times.count else 0.0
         scene = self.inputs.observation(self._now_ns(), self.ageing, self.walls,
                                         self.selection,
-                                        last.robot_states if last is not None else None)
+                                        last.robot_states if last is not None else None,
+                                        ahead_s=ahead_s, yaw_rate=self._commanded_omega)
         scene, static, goal_problem = self._with_static_obstacles(scene)
         self._report_tracks(scene)
         result, command, mode, reason = self._plan(scene)
@@ -1166,6 +1180,7 @@ class PlannerCore(NamesUndeclaredParameters):
         msg = conv.command_message(command.v, command.omega, settings.cmd_vel_stamped,
                                    command_stamp, settings.robot_frame)
         self.cmd_pub.publish(msg)
+        self._commanded_omega = command.omega
         if result is not None:
             self._publish_paths(result, scene, stamp)
         self._publish_markers(stamp, scene)

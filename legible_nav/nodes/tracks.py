@@ -38,6 +38,7 @@ import math
 import re
 from typing import Sequence
 
+from legible_nav.core import dynamics
 from legible_nav.core.datatypes import Observation, Wall
 from legible_nav.core.planar import unwrap_yaw
 from legible_nav.core.prediction import (constant_velocity_state, constant_velocity_states,
@@ -245,17 +246,26 @@ class LatestInputs:
 
     def observation(self, now_ns: int, ageing: TrackAgeing, walls: Sequence[Wall] = (),
                     selection: PeopleSelection | None = None,
-                    robot_plan: np.ndarray | None = None) -> Scene:
+                    robot_plan: np.ndarray | None = None, ahead_s: float = 0.0,
+                    yaw_rate: float = 0.0) -> Scene:
         """
         Build the core's Observation from the latest inputs (odometry and goal needed).
 
         Marks the headings it hands over as used (the next ones are unwrapped against them).
         With a selection, its caps decide who is modelled and who is predicted, ranked
         against robot_plan (the robot's last planned states, None: straight ahead).
+
+        In real time every state is carried forward from when it arrived to ``ahead_s``
+        after now, when the command planned from it takes effect: the robot at its speed
+        and the commanded ``yaw_rate`` (the base is executing that command), each agent at
+        constant velocity. In lockstep the states are the stamp's own.
         """
         robot = self.robot_state.copy()
         robot[2] = unwrap_yaw(robot[2], self.robot_yaw_used)
         self.robot_yaw_used = float(robot[2])
+        if not ageing.lockstep:
+            elapsed = (now_ns - self.odom_received) / NS_PER_S + ahead_s
+            robot = np.array(dynamics.step_scalar(robot, (yaw_rate, 0.0), elapsed))
         fresh: dict[str, np.ndarray] = {}
         peripheral: dict[str, np.ndarray] = {}
         held: dict[str, np.ndarray] = {}
@@ -266,15 +276,16 @@ class LatestInputs:
                 continue
             age = 0.0 if ageing.lockstep else (now_ns - track.pose_received) / NS_PER_S
             stage = ageing.stage(age, peripheral=name in self.peripheral_ids)
+            ahead = 0.0 if ageing.lockstep else age + ahead_s
             if stage == MODELLED:
                 state = track.state()
                 track.yaw_used = float(state[2])
-                fresh[name] = state
+                fresh[name] = constant_velocity_state(state, ahead)
             elif stage == CONSTANT_VELOCITY:
-                # Where it would be now at constant velocity.
+                # where it would be when the command takes effect, at constant velocity
                 state = track.state()
                 track.yaw_used = float(state[2])
-                peripheral[name] = constant_velocity_state(state, age)
+                peripheral[name] = constant_velocity_state(state, ahead)
             elif stage == HELD:
                 held[name] = np.array([*track.xy_yaw[:2], ageing.held_radius(age)])
             elif stage == CAREFUL:
