@@ -329,6 +329,7 @@ def test_agents_too_far_to_interact_are_reported_by_track_id_with_the_safety_act
         assert 'left out, too far to interact: far, cart' in values['reason'], values['reason']
         assert values['guard'] == 'clear' and values['safety'] == 'clear'
         assert values['guard_brake_steps'] == values['guard_stopped_steps'] == 0
+        assert values['guard_kept_steps'] == values['guard_evade_steps'] == 0
         assert 0.0 <= v <= 1.5 and abs(omega) <= 1.0
 
 
@@ -347,7 +348,8 @@ def test_the_command_guard_braking_for_a_person_closing_in_is_counted_and_names_
                          values['reason']), values['reason']
         assert 'human_' not in values['reason'], values['reason']
         assert values[f"guard_{values['guard']}_steps"] == 1
-        assert values['guard_brake_steps'] + values['guard_stopped_steps'] == 1
+        assert sum(values[f'guard_{action}_steps']
+                   for action in ('brake', 'stopped', 'kept', 'evade')) == 1
         assert v == pytest.approx(1.0 - 1.5 * 0.1)          # braking at accel_max
 
 

@@ -266,6 +266,8 @@ class PlanningStats:
             'guard': self.guard, 'safety': self.safety,
             'guard_brake_steps': self.guard_actions['brake'],
             'guard_stopped_steps': self.guard_actions['stopped'],
+            'guard_kept_steps': self.guard_actions['kept'],
+            'guard_evade_steps': self.guard_actions['evade'],
             'commands_limited': self.commands_limited,
             'commands_careful': self.commands_careful,
         }
