@@ -234,7 +234,8 @@ class SideBySideIdeals:
             # next one linearises at (and re-chooses its rows) about: it is solved to the
             # looser early tolerance (deviation #53, docs/performance.md). Set at every
             # iteration, so a solve that failed early leaves no loose tolerance behind.
-            # (with ``settled`` any iteration may be the last: each takes the full tolerance)
+            # (with ``settled`` such an iteration may end the SCP: a settled ideal of the
+            # early tolerance, deviation #99)
             early = per_step and it < self.iterations - 1
             qp.session.tolerance = self.settings.early_tolerance if early else None
             linearised = states
