@@ -917,13 +917,18 @@ class PlannerCore(NamesUndeclaredParameters):
         self.goal_progress.reset()
         self.blocked = ''
         self.stats.counts[mode] += 1
-        stamp = self.get_clock().now().to_msg()
-        self.cmd_pub.publish(conv.command_message(0.0, 0.0, self.settings.cmd_vel_stamped,
-                                                  stamp, self.settings.robot_frame))
-        self._commanded_omega = 0.0
+        self._publish_command(0.0, 0.0, self.get_clock().now().to_msg())
         if mode != STOPPED and self.throttle.ready(f'hold {reason.split(" ")[0]}'):
             self.get_logger().warning(f'zero velocity: {reason}')
         self._publish_markers(conv.ns_to_stamp(self.inputs.odom_stamp or 0))
+
+    def _publish_command(self, v: float, omega: float, stamp) -> Twist | TwistStamped:
+        """Publish a command on cmd_vel and keep its yaw rate (the next step's carry)."""
+        msg = conv.command_message(v, omega, self.settings.cmd_vel_stamped, stamp,
+                                   self.settings.robot_frame)
+        self.cmd_pub.publish(msg)
+        self._commanded_omega = omega
+        return msg
 
     def publish_zero_command(self) -> None:
         """
@@ -932,9 +937,7 @@ class PlannerCore(NamesUndeclaredParameters):
         The last command before planning stops (a managed node deactivating, the node
         shutting down): a base without a command timeout of its own keeps the last one.
         """
-        stamp = self.get_clock().now().to_msg()
-        self.cmd_pub.publish(conv.command_message(0.0, 0.0, self.settings.cmd_vel_stamped,
-                                                  stamp, self.settings.robot_frame))
+        self._publish_command(0.0, 0.0, self.get_clock().now().to_msg())
         # reliable: a publisher destroyed at once can take the sample with it
         self.cmd_pub.wait_for_all_acked(Duration(seconds=STOP_ACK_S))
 
@@ -1179,10 +1182,7 @@ class PlannerCore(NamesUndeclaredParameters):
         # the command's time is when it is given (the odometry stamp can be anything: 0 s
         # from a fresh simulator, a stale clock); in lockstep it names the state it answers
         command_stamp = stamp if settings.lockstep else self.get_clock().now().to_msg()
-        msg = conv.command_message(command.v, command.omega, settings.cmd_vel_stamped,
-                                   command_stamp, settings.robot_frame)
-        self.cmd_pub.publish(msg)
-        self._commanded_omega = command.omega
+        msg = self._publish_command(command.v, command.omega, command_stamp)
         if result is not None:
             self._publish_paths(result, scene, stamp)
         self._publish_markers(stamp, scene)
