@@ -230,13 +230,19 @@ def test_planner_rejects_nan_and_wrong_frame_inputs_and_keeps_running(start_node
     ros_node.wait_for(lambda: any(v > 0 for _, v, _ in world.commands), 20, 'moving')
     stamp = ros_node.node.get_clock().now().to_msg()
     bad_pose = conv.state_to_pose([float('nan'), 0.0, 0.0, 0.0], stamp, 'odom')
-    world.pose_pub.publish(bad_pose)
+    # tracks are best effort with depth 1: a good pose queued behind the bad one would replace
+    # it, so the world holds its own for the few bad ones
+    world.publish_human = False
+    for _ in range(3):
+        world.pose_pub.publish(bad_pose)
+        time.sleep(0.1)
     bad_goal = PoseStamped()
     bad_goal.header.frame_id = 'odom'
     bad_goal.pose.position.x = float('inf')
     world.goal_pub.publish(bad_goal)
     world.odom_frame = 'map'                 # every odometry message now in a wrong frame
     planner.wait_for_output(r'human/pose: pose position is not finite', 10)
+    world.publish_human = True
     planner.wait_for_output(r'goal_pose: goal position is not finite', 10)
     planner.wait_for_output(r"odom: odometry is in frame 'map', expected 'odom'", 10)
     # Nothing bad reached the solver: the commands stay finite; with no valid odometry left

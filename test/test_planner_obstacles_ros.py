@@ -428,8 +428,9 @@ def test_robot_without_a_route_never_touches_a_wall_across_its_way_and_says_why(
     for _ in range(5):
         world.scan_pub.publish(scan_message(np.full(BEAMS, 1.0), 'laser_link'))
         time.sleep(0.1)
-    # blocked after GOAL_BLOCKED_AFTER_S (10 s) without progress, then in /diagnostics
-    world.run(20.0, lambda w: any(d.get('goal_blocked') for d in w.diags()))
+    # blocked after GOAL_BLOCKED_AFTER_S (10 s) without progress, then in /diagnostics; the
+    # robot creeps its last centimetres to the wall, so the 10 s may start 9 s after the goal
+    world.run(30.0, lambda w: any(d.get('goal_blocked') for d in w.diags()))
     blocked = [d['goal_blocked'] for d in world.diags() if d.get('goal_blocked')]
     closest = world.closest_to_obstacles()
     assert closest >= STOP_DISTANCE, f'{closest:.3f} m from the wall:\n{summary(world, planner)}'
