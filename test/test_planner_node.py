@@ -655,11 +655,14 @@ def test_diagnostics_planning_times_keep_the_last_ones_in_a_ring_that_does_not_g
     assert times.count == 10 and times._ring.nbytes == ring_bytes
     assert times.recent().tolist() == [7.0, 8.0, 9.0, 10.0]      # the last four, oldest first
     stats = PlanningStats()
+    assert stats.values('ibr', '', 'ours')['planning_cpu_ms_mean'] is None
     for ms in (5.0, 1.0, 3.0):
-        stats.record_plan(None, ms, 80.0)
+        stats.record_plan(None, ms, 80.0, cpu_ms=ms / 2)
     values = stats.values('ibr', '', 'ours')
     assert values['plans'] == 3 and values['planning_ms_last'] == 3.0
     assert values['planning_ms_mean'] == pytest.approx(3.0)
+    assert values['planning_cpu_ms_mean'] == pytest.approx(1.5)
+    assert values['planning_cpu_ms_p95'] == pytest.approx(np.percentile([2.5, 0.5, 1.5], 95))
 
 
 class CutShort(FixedAnswer):

@@ -177,6 +177,8 @@ class PlanningStats:
         self.counts: collections.Counter[str] = collections.Counter()     # steps per mode
         self.qp_status: collections.Counter[str] = collections.Counter()
         self.planning_ms = RecentTimes()
+        # the planning thread's own CPU time: wall minus CPU is time other work took the core
+        self.planning_cpu_ms = RecentTimes()
         self.last_result: PlanResult | None = None
         self.last_stamp: int | None = None
         self.rejected = 0
@@ -198,9 +200,11 @@ class PlanningStats:
         self.deadline_hits = 0
 
     def record_plan(self, result: PlanResult | None, elapsed_ms: float,
-                    budget_ms: float) -> bool:
+                    budget_ms: float, cpu_ms: float | None = None) -> bool:
         """
         Count one planning step (result None: planning raised) that took elapsed_ms.
+
+        cpu_ms is the planning thread's CPU time in that step, where it was measured.
 
         Return whether it was cut short: the deadline cut its IBR, or it overran.
         """
@@ -218,6 +222,8 @@ class PlanningStats:
         overran = elapsed_ms > budget_ms
         self.overruns += overran
         self.planning_ms.append(elapsed_ms)
+        if cpu_ms is not None:
+            self.planning_cpu_ms.append(cpu_ms)
         return hit or overran
 
     def record_scene(self, scene: Scene, result: PlanResult | None) -> None:
@@ -240,6 +246,14 @@ class PlanningStats:
         self.commands_limited += bool(command.limited)
         self.commands_careful += command.capped
 
+    def _cpu_values(self) -> dict[str, float | None]:
+        """Return the mean and p95 of the planning thread's CPU time per step."""
+        if not self.planning_cpu_ms.count:
+            return {'planning_cpu_ms_mean': None, 'planning_cpu_ms_p95': None}
+        cpu = self.planning_cpu_ms.recent()
+        return {'planning_cpu_ms_mean': float(cpu.mean()),
+                'planning_cpu_ms_p95': float(np.percentile(cpu, 95))}
+
     def values(self, mode: str, reason: str, method: str) -> dict[str, Any]:
         """Return everything /diagnostics reports."""
         times = self.planning_ms.recent() if self.planning_ms.count else None
@@ -251,6 +265,7 @@ class PlanningStats:
             'planning_ms_mean': float(times.mean()) if times is not None else None,
             # max before median and p95: the order /diagnostics has always had
             'planning_ms_max': spread.pop('planning_ms_max'), **spread,
+            **self._cpu_values(),
             'deadline_overruns': self.overruns, 'deadline_hits': self.deadline_hits,
             'fallback_steps': sum(n for m, n in self.counts.items()
                                   if m.startswith('fallback')),
@@ -1085,7 +1100,7 @@ class PlannerCore(NamesUndeclaredParameters):
         answered, and capped at careful_speed in a careful period.
         """
         obs = scene.observation
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         try:
             result = self.policy.plan(obs)
         except Exception as err:   # never crash on a planning error: brake and say why
@@ -1094,6 +1109,7 @@ class PlannerCore(NamesUndeclaredParameters):
                                         f'braking within the limits')
             result = None
         elapsed_ms = 1e3 * (time.perf_counter() - start)
+        cpu_ms = 1e3 * (time.thread_time() - start_cpu)
         if result is None:
             v, omega = braking_command(obs.robot_state, self.core_params)
             mode, reason = FALLBACK_BRAKE, 'planning raised an error'
@@ -1103,7 +1119,7 @@ class PlannerCore(NamesUndeclaredParameters):
             mode, reason = result.diagnostics.mode, scene.named(result.diagnostics.message) or 'ok'
         budget_ms = self.core_params.max_planning_ms if self.core_params.max_planning_ms > 0 \
             else 1e3 / self.settings.rate_hz
-        cut_short = self.stats.record_plan(result, elapsed_ms, budget_ms)
+        cut_short = self.stats.record_plan(result, elapsed_ms, budget_ms, cpu_ms)
         if self.core_params.max_planning_ms > 0:
             # a step the deadline cut short: model one person fewer (core/selection.py)
             self.selection.max_modelled = self.modelled_cap.update(cut_short)
