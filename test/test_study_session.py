@@ -184,7 +184,11 @@ def test_a_participant_runs_a_two_trial_study_with_the_viewers_keys(
     human = [m.pose.position.x for topic, _, t, m in first if topic == '/human/pose']
     speeds = [round(m.twist.linear.x, 6) for topic, _, t, m in first
               if topic == '/human/twist' and t > key_at]
-    assert list(dict.fromkeys(speeds)) == [0.1, 0.2, 0.3] and human[-1] < human[0] - 0.1
+    # three keys, 0.1 m/s each: two that come within one simulator step make one command
+    # of 0.3 m/s, which the acceleration limit reaches in steps of its own (0.1, 0.25, 0.3)
+    levels = list(dict.fromkeys(speeds))
+    assert levels[0] == 0.1 and levels[-1] == 0.3 and levels == sorted(levels), speeds
+    assert human[-1] < human[0] - 0.1
     # r: a new attempt from the start (the first one's bag closed); the answers in trials.csv.
     second = mcap_messages(session.attempt(1, 2) / 'bag')
     assert next(m.pose.pose.position.x for topic, _, _, m in second if topic == '/odom') == 0.0
