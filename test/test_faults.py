@@ -19,6 +19,7 @@ import math
 from legible_nav.core import deadline, dynamics, ibr
 from legible_nav.core.datatypes import Observation, Wall
 from legible_nav.core.deadline import Deadline
+from legible_nav.core.osqp_session import TIME_LIMIT_STATUS
 from legible_nav.core.params import Limits, method_preset, with_overrides
 from legible_nav.core.planner import Planner
 import numpy as np
@@ -242,6 +243,7 @@ def test_without_a_limit_no_deadline_decision_reads_the_clock(monkeypatch):
 def test_a_solve_fits_when_clock_plus_expected_plus_reserve_is_at_most_the_deadline(
         monkeypatch):
     monkeypatch.setattr(deadline.time, 'perf_counter', lambda: 8.0)
+    monkeypatch.setattr(deadline, 'STOP_MARGIN_S', 0.0)     # (its own test below)
     timed = Deadline(1000.0)
     timed.after_ibr_s = 0.5
     timed.start(8.0)
@@ -318,3 +320,34 @@ def test_the_work_after_ibr_is_reserved_at_the_longest_of_the_recent_steps():
     assert timed.after_ibr_s == 0.03
     timed.record_after_ibr(0.001)
     assert timed.after_ibr_s == 0.001
+
+
+def test_a_round_the_deadline_stops_keeps_the_robots_plan_of_the_round_before(monkeypatch):
+    """
+    A round that starts as the deadline passes stops at once and changes no plan.
+
+    Its robot solve keeps the last round's answer (rather than failing to a fallback).
+    """
+    params = with_overrides(method_preset('ours'), {'max_planning_ms': 1e-6})
+    first_round_only = Planner(params).plan(head_on_obs())
+    assert first_round_only.diagnostics.ibr_rounds == 1
+    # a second round is let start although the deadline has passed
+    monkeypatch.setattr(Deadline, 'fits_again', lambda self, since: True)
+    result = Planner(params).plan(head_on_obs())
+    diag = result.diagnostics
+    assert diag.mode == 'planning' and diag.ibr_rounds == 2
+    robot = [s.status for s in diag.qp_stats if s.agent == 'robot' and s.kind == 'follower']
+    assert robot == ['solved', TIME_LIMIT_STATUS]
+    assert '; 1 solve(s) stopped at the deadline;' in diag.message
+    assert np.array_equal(result.robot_states, first_round_only.robot_states)
+
+
+def test_solves_stop_a_margin_before_the_step_ends_less_the_work_after_them():
+    timed = Deadline(100.0)
+    timed.record_after_ibr(0.030, after_safety=0.002)
+    timed.start(5.0)
+    assert timed.end == pytest.approx(5.1 - deadline.STOP_MARGIN_S - 0.030)
+    assert timed.safety_end == pytest.approx(5.1 - deadline.STOP_MARGIN_S - 0.002)
+    unlimited = Deadline(0.0)
+    unlimited.start(5.0)
+    assert unlimited.end is None and unlimited.safety_end is None

@@ -1,5 +1,8 @@
 """The follower QP against the exact convex QCQP, and the properties of returned plans."""
 
+import dataclasses
+import time
+
 import cvxpy as cp
 from legible_nav.core import dynamics
 from legible_nav.core.inconvenience import convenience, convenience_hessian
@@ -310,3 +313,47 @@ def test_ideal_iterations_before_the_last_among_obstacles_take_the_early_toleran
     _, tight = _ideals_among_obstacles(osqp_tolerances, SolverSettings().eps_abs)
     for plan, exact in zip(plans, tight):
         assert plan.ok and np.abs(plan.states[:, :2] - exact.states[:, :2]).max() < 0.05
+
+
+def binding_budget_case():
+    """Return a follower problem whose budget binds: its SQP takes several QPs."""
+    opt, x0, goal, ideal, others = head_on_case(0.05, 1.0)
+    g4 = np.array([goal[0], goal[1], goal[2], 0.0])
+    budget = convenience(ideal.states, g4, opt.cost.inconvenience_weights)
+    return opt, (x0, goal, np.zeros((0, 3)), others, ideal, budget)
+
+
+def test_a_follower_solve_past_its_stop_time_keeps_its_first_qp_answer_if_told_to_finish_it():
+    from legible_nav.core.osqp_session import TIME_LIMIT_STATUS
+    opt, args = binding_budget_case()
+    full = SolveLog()
+    opt.solve_follower(*args, log=full)
+    assert len(full.stats) >= 2                 # the budget needed corrections
+
+    cut, log = binding_budget_case()[0], SolveLog()
+    cut.stop_at = time.perf_counter() - 1.0     # the deadline has passed
+    cut.finish_next_qp = True
+    plan = cut.solve_follower(*args, log=log)
+    assert [s.status for s in log.stats] == ['solved', TIME_LIMIT_STATUS]
+    assert plan.ok and cut.cut_by_deadline and cut.deadline_cuts == 1
+    # the answer of the first QP, as a solve allowed one budget QP gives it
+    one = binding_budget_case()[0]
+    one.settings = dataclasses.replace(one.settings, budget_iterations=1)
+    assert np.array_equal(plan.states, one.solve_follower(*args).states)
+    assert not np.allclose(plan.states, opt.solve_follower(*args).states, atol=1e-6)
+
+
+@pytest.mark.parametrize('start_is_plan', [False, True])
+def test_a_follower_solve_stopped_before_any_answer_returns_its_start_only_if_that_is_a_plan(
+        start_is_plan):
+    opt, args = binding_budget_case()
+    opt.stop_at = time.perf_counter() - 1.0
+    plan = opt.solve_follower(*args, start_is_plan=start_is_plan)
+    ideal = args[4]
+    assert opt.cut_by_deadline and np.array_equal(plan.states, ideal.states)
+    assert plan.ok == start_is_plan
+    # OSQP stays set up (a stopped iterate is a sound warm start) and solves when allowed
+    qp = opt._qp('follower', 1, 0, True)
+    assert qp.session.ready
+    opt.stop_at = None
+    assert opt.solve_follower(*args).ok and not opt.cut_by_deadline

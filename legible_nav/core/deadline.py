@@ -9,7 +9,9 @@ expected duration, plus the time kept in reserve for a later solve, is at most t
 The work after IBR (the safety re-solve, the command guard) is kept out of IBR's time at the
 longest of the last ``AFTER_IBR_MEMORY`` steps: the re-solve runs only in the steps whose plan
 comes close to someone, and those are the steps the last duration alone would under-reserve.
-Without a limit no decision reads the clock.
+A solve still running when its time is up stops there (OSQP's time limit, ``stop_at``): IBR's
+follower solves at ``end``, the safety re-solve at ``safety_end``, which keeps the work after
+it (the command guard) out in the same way. Without a limit no decision reads the clock.
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ ROBOT_MAX_PLANNING_MS = 80.0
 #: Steps over which the longest work after IBR is kept in reserve (2 s at 10 Hz): in a crowd
 #: the safety re-solve runs in about every other step, so one step's duration says little.
 AFTER_IBR_MEMORY = 20
+#: Time (s) kept beyond the reserves: a solve stopped at its time limit returns a few tenths
+#: of a millisecond later, and the work after it varies by as much around its reserve.
+STOP_MARGIN_S = 0.001
 
 
 class Deadline:
@@ -43,6 +48,11 @@ class Deadline:
         # time
         self.after_ibr_s = 0.0
         self._after_ibr: collections.deque[float] = collections.deque(maxlen=AFTER_IBR_MEMORY)
+        # the same for the work after the safety re-solve, and when the re-solve must stop
+        self.after_safety_s = 0.0
+        self._after_safety: collections.deque[float] = \
+            collections.deque(maxlen=AFTER_IBR_MEMORY)
+        self.safety_end: float | None = None
 
     def reset(self) -> None:
         """
@@ -54,14 +64,25 @@ class Deadline:
         self.ego_follower_s = 0.0
         self.other_follower_s = {}
 
-    def record_after_ibr(self, seconds: float) -> None:
-        """Keep how long this step's work after IBR took; reserve the longest of the last."""
+    def record_after_ibr(self, seconds: float, after_safety: float = 0.0) -> None:
+        """
+        Keep how long this step's work after IBR took; reserve the longest of the last.
+
+        after_safety: the part of it after the safety re-solve, kept the same way.
+        """
         self._after_ibr.append(seconds)
         self.after_ibr_s = max(self._after_ibr)
+        self._after_safety.append(after_safety)
+        self.after_safety_s = max(self._after_safety)
 
     def start(self, start: float) -> None:
-        """Set the end of a step begun at ``start`` (perf_counter), less the work after IBR."""
-        self.end = start + self.limit_ms / 1e3 - self.after_ibr_s if self.limit_ms > 0 else None
+        """Set the ends of a step begun at ``start`` (perf_counter), less the work after."""
+        if self.limit_ms <= 0:
+            self.end = self.safety_end = None
+            return
+        limit = start + self.limit_ms / 1e3 - STOP_MARGIN_S
+        self.end = limit - self.after_ibr_s
+        self.safety_end = limit - self.after_safety_s
 
     def fits(self, expected: float, reserve: float = 0.0) -> bool:
         """Say whether ``expected`` seconds, then ``reserve`` more, end by the deadline."""

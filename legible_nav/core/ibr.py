@@ -115,6 +115,7 @@ class IBRResult:
     deadline_hit: bool = False
     skipped_ideals: int = 0              # humans predicted by straight-line guesses (deadline)
     skipped_responses: int = 0           # human follower solves left out (deadline)
+    stopped_solves: int = 0              # follower QPs the deadline stopped mid-solve
 
 
 class IBRSolver:
@@ -190,6 +191,8 @@ class IBRSolver:
         deadline_hit = bool(guessed)
         skipped_responses = 0
         round_start = time.perf_counter()
+        # a follower solve still running at the deadline stops there (OSQP's time limit)
+        self._stop_followers_at(deadline.end)
         try:
             for k in range(p.ibr_rounds):
                 if k > 0 and not deadline.fits_again(round_start):
@@ -203,10 +206,14 @@ class IBRSolver:
                 crowd = deadline.limit_ms > 0 and len(problem.peripheral)
                 early = (len(problem.static) or crowd) and k < p.ibr_rounds - 1
                 self._solve_to(p.solver.early_tolerance if early else None)
-                ego, skipped = self._round(problem, ego, others, budgets, guessed, deadline, log)
+                ego, skipped = self._round(problem, ego, others, budgets, guessed, deadline,
+                                           log, first=k == 0)
                 skipped_responses += skipped
-                deadline_hit = deadline_hit or skipped > 0
+                cut = any(opt.deadline_cuts for opt in [self.ego_opt] + self.other_opts)
+                deadline_hit = deadline_hit or skipped > 0 or cut
                 rounds = k + 1
+                if cut:
+                    break
                 if p.ibr_tolerance > 0:
                     now = [ego.states] + [o.states for o in others]
                     moved = max(float(np.max(np.abs(a[:, :2] - b[:, :2])))
@@ -214,14 +221,24 @@ class IBRSolver:
                     if moved < p.ibr_tolerance:
                         break
         finally:
-            self._solve_to(None)     # (also after a Ctrl-C or an error mid-round)
+            # (also after a Ctrl-C or an error mid-round)
+            self._solve_to(None)
+            stopped = sum(opt.deadline_cuts for opt in [self.ego_opt] + self.other_opts)
+            self._stop_followers_at(None)
         self._previous_ego = ego if ego.ok else None
         return IBRResult(ego=ego, others=others, ego_ideal=ego_ideal, other_ideals=ideals,
                          budgets=budgets,
                          inconvenience=self._inconvenience(problem, ego, others, ego_ideal,
                                                            ideals),
                          rounds=rounds, log=log, deadline_hit=deadline_hit,
-                         skipped_ideals=len(guessed), skipped_responses=skipped_responses)
+                         skipped_ideals=len(guessed), skipped_responses=skipped_responses,
+                         stopped_solves=stopped)
+
+    def _stop_followers_at(self, end: float | None) -> None:
+        """Let the optimisers' follower solves stop at end (perf_counter; None: never)."""
+        for opt in [self.ego_opt] + self.other_opts:
+            opt.stop_at = end
+            opt.deadline_cuts = 0
 
     def _solve_to(self, tolerance: float | None) -> None:
         """Let the optimisers' next solves take this OSQP tolerance (None: the settings')."""
@@ -303,9 +320,15 @@ class IBRSolver:
 
     def _round(self, problem: IBRProblem, ego: Trajectory, others: list[Trajectory],
                budgets: list[float | None], guessed: set[int], deadline: Deadline,
-               log: SolveLog) -> tuple[Trajectory, int]:
+               log: SolveLog, first: bool) -> tuple[Trajectory, int]:
         """
         Run one IBR round: the ego's follower solve, then each modelled agent's response.
+
+        Under a deadline each follower QP stops at it (OSQP's time limit), but for the
+        ego's first QP of the step, which runs to its end. A solve the deadline stops keeps
+        its last SCP iterate, or its start where that answers the others: the ego's in a
+        round after the first, a modelled agent's always (its ideal or last answer, as a
+        skipped response does).
 
         Each modelled agent answers the ego's new plan and the others' latest (Gauss-Seidel):
         ``others`` is updated in place. Return the ego's new plan and how many responses
@@ -325,9 +348,12 @@ class IBRSolver:
             rows_at_many(problem.walls, np.stack([ego.states] + [o.states for o in others]))
         tic = time.perf_counter()
         if not pinned_to_ideal(budgets[0]):
+            # the step's plan answers the others as linearised at least once
+            self.ego_opt.finish_next_qp = first
             ego = self.ego_opt.solve_follower(
                 problem.x0, problem.goal, problem.ego_walls, fixed, ego, budgets[0], log,
-                radii=problem.radii(p.ego.collision_radius, n_agents))
+                radii=problem.radii(p.ego.collision_radius, n_agents),
+                start_is_plan=not first)
         deadline.ego_follower_s = time.perf_counter() - tic
         skipped = 0
         if not p.respond:
@@ -346,7 +372,7 @@ class IBRSolver:
             others[i] = self.other_opts[i].solve_follower(
                 problem.other_states[i], problem.other_goals[i], problem.human_walls[i],
                 fixed_i, others[i], budgets[i + 1], log,
-                radii=problem.radii(p.other.collision_radius, n_agents))
+                radii=problem.radii(p.other.collision_radius, n_agents), start_is_plan=True)
             deadline.other_follower_s[i] = time.perf_counter() - tic
         return ego, skipped
 

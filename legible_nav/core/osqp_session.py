@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import signal
+import time
 from typing import NamedTuple
 
 from legible_nav.core.datatypes import SOLVED_STATUSES
@@ -33,6 +34,12 @@ OSQP_RHO = 0.3
 # tolerance, with the answers as close to the exact ones (docs/performance.md).
 OSQP_ALPHA = 1.4
 OSQP_RHO_INTERVAL = 25
+#: OSQP's status of a solve stopped by its time limit (``OSQPSession.stop_at``).
+TIME_LIMIT_STATUS = 'run time limit reached'
+#: OSQP's default time limit (s), which is none in practice; its setting must be positive.
+NO_TIME_LIMIT_S = 1e10
+#: The time a solve gets when its stop time has passed before it starts (s).
+SHORTEST_TIME_LIMIT_S = 1e-4
 
 
 class OSQPAnswer(NamedTuple):
@@ -59,6 +66,10 @@ class OSQPSession:
         # the tolerance of the next solves (None: the settings') and the one OSQP holds
         self.tolerance: float | None = None
         self._solver_tolerance: float | None = None
+        # when the next solves must stop (a time.perf_counter() value; None: never): a solve
+        # still running then ends where it is, with TIME_LIMIT_STATUS
+        self.stop_at: float | None = None
+        self._solver_time_limit = NO_TIME_LIMIT_S
 
     @property
     def ready(self) -> bool:
@@ -92,14 +103,17 @@ class OSQPSession:
 
         A Ctrl-C that OSQP's own SIGINT handler took during the solve is handed on. A solve
         that did not reach a solved status with a finite answer (status 'non-finite
-        solution' if OSQP called it solved) makes the next ``load`` set up afresh.
+        solution' if OSQP called it solved) makes the next ``load`` set up afresh, unless
+        its time limit stopped it (its iterate is a sound warm start).
         """
         solver = self._solver
-        if self.tolerance != self._solver_tolerance:
+        limit = NO_TIME_LIMIT_S if self.stop_at is None else \
+            max(self.stop_at - time.perf_counter(), SHORTEST_TIME_LIMIT_S)
+        if self.tolerance != self._solver_tolerance or limit != self._solver_time_limit:
             eps = self.tolerance
-            solver.update_tolerance(self.settings.eps_abs if eps is None else eps,
-                                    self.settings.eps_rel if eps is None else eps)
-            self._solver_tolerance = eps
+            solver.update_settings(self.settings.eps_abs if eps is None else eps,
+                                   self.settings.eps_rel if eps is None else eps, limit)
+            self._solver_tolerance, self._solver_time_limit = eps, limit
         solver.solve()
         info = solver.info
         status = str(info.status)
@@ -114,7 +128,8 @@ class OSQPSession:
         if not ok:
             if status in SOLVED_STATUSES:
                 status = 'non-finite solution'
-            self._solver = None
+            if status != TIME_LIMIT_STATUS:
+                self._solver = None
         return OSQPAnswer(status=status, x=x if ok else None,
                           y=solver.solution.y if ok else None,
                           iterations=int(info.iter), solve_ms=1e3 * info.run_time)
@@ -157,6 +172,7 @@ class OSQPSession:
         # wrapper's per-call checks and result objects (docs/performance.md).
         self._solver = _CompiledSolver(wrapper)
         self._solver_tolerance = None
+        self._solver_time_limit = NO_TIME_LIMIT_S
         self._data = (px, q, ax, lower, upper)
 
 
@@ -198,16 +214,19 @@ class _CompiledSolver:
         else:
             self._wrapper.update(Ax=A_x)
 
-    def update_tolerance(self, eps_abs: float, eps_rel: float) -> None:
-        """Solve to these tolerances from now on."""
+    def update_settings(self, eps_abs: float, eps_rel: float, time_limit: float) -> None:
+        """Solve to these tolerances, each solve stopping after time_limit s, from now on."""
         settings = getattr(self._wrapper, 'settings', None)
         if self._inner is not None and settings is not None:
-            # what the wrapper's update_settings does for these two, without its scan of
-            # every setting name (it runs twice per IBR round among obstacles)
+            # what the wrapper's update_settings does for these, without its scan of every
+            # setting name (it runs twice per IBR round among obstacles, and at every
+            # follower solve under a deadline)
             settings.eps_abs, settings.eps_rel = eps_abs, eps_rel
+            settings.time_limit = time_limit
             self._wrapper.raises_error(self._inner.update_settings, settings)
         else:
-            self._wrapper.update_settings(eps_abs=eps_abs, eps_rel=eps_rel)
+            self._wrapper.update_settings(eps_abs=eps_abs, eps_rel=eps_rel,
+                                          time_limit=time_limit)
 
     def warm_start(self, x: np.ndarray) -> None:
         """Start the next solve at primal x (the duals stay those of the last solve)."""

@@ -155,11 +155,13 @@ class Planner:
         ego = result.ego
         human_plans = [o.states for o in result.others]
         if self.safety is not None and ego.ok:
-            ego, report = self.safety.apply(problem, ego, human_plans, result.log)
+            ego, report = self.safety.apply(problem, ego, human_plans, result.log,
+                                            stop_at=self.deadline.safety_end)
             diag.safety = report.action
             if report.action != 'clear':
                 notes.append(report.message())
             diag.osqp_ms = sum(s.solve_ms for s in diag.qp_stats)
+        safety_done = time.perf_counter()
         if ego.ok and np.all(np.isfinite(ego.controls)):
             out = self._planned(ego, diag, human_plans)
         else:
@@ -177,7 +179,7 @@ class Planner:
         out.human_states = self._all_humans(obs, far, out.human_states)
         end = time.perf_counter()
         diag.planning_ms = 1e3 * (end - start)
-        self.deadline.record_after_ibr(end - ibr_done)
+        self.deadline.record_after_ibr(end - ibr_done, end - safety_done)
         if 0 < p.max_planning_ms < diag.planning_ms:
             diag.message = _joined(diag.message, f'over the {p.max_planning_ms:g} ms deadline: '
                                                  f'{diag.planning_ms:.1f} ms')
@@ -270,6 +272,9 @@ class Planner:
                 diag.message += (f' ({result.skipped_ideals} human ideal(s) left as '
                                  f'straight-line guesses, {result.skipped_responses} human '
                                  f'response(s) skipped)')
+            if result.stopped_solves:
+                diag.message += (f'; {result.stopped_solves} solve(s) stopped at the '
+                                 f'deadline')
         return diag
 
     def _planned(self, ego: Trajectory, diag: PlanDiagnostics,

@@ -219,7 +219,9 @@ class TrajectoryQP:
             # would dominate OSQP's cost scaling, and its W N variables and rows would cost
             # every solve (docs/performance.md). Only when the rows cannot all hold does
             # the soft twin let slack take up the excess (exact penalty).
-            result = self._soft().\
+            twin = self._soft()
+            twin.session.stop_at = self.session.stop_at
+            result = twin.\
                 _solve(x0, goal, lin_states, lin_controls, others, walls, budget, budget_lin,
                        budget_multiplier, soft_budget, lin_key, single, radii)
             for sol in result[2]:

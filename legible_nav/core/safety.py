@@ -114,13 +114,16 @@ class SafetyLayer:
         self.optimizer.reset()
 
     def apply(self, problem: IBRProblem, plan: Trajectory, human_plans: list[np.ndarray],
-              log: SolveLog | None = None) -> tuple[Trajectory, SafetyReport]:
+              log: SolveLog | None = None,
+              stop_at: float | None = None) -> tuple[Trajectory, SafetyReport]:
         """
         Return the plan to execute and what was done.
 
         problem: IBR's input (the robot's state and goal, the measured humans, the
         peripheral agents' predictions, the obstacles, the walls); plan: the robot's IBR
-        plan; human_plans: IBR's plans of the humans, (N+1, 4) each.
+        plan; human_plans: IBR's plans of the humans, (N+1, 4) each. stop_at: when the
+        re-solve's QPs after its first must stop (perf_counter; None: never); it answers
+        with its last finished iterate.
         """
         p, s = self.params, self.params.safety
         predictions = constant_velocity_positions(problem.other_states, p.horizon, p.dt)
@@ -138,8 +141,13 @@ class SafetyLayer:
         radii = np.concatenate([np.full(len(human_plans) + len(extra) - len(problem.obstacles),
                                         s.radius),
                                 s.radius / 2 + problem.obstacles[:, 2]])
-        safe = self.optimizer.solve_follower(problem.x0, problem.goal, problem.ego_walls, fixed,
-                                             plan, None, log, radii=radii)
+        self.optimizer.stop_at = stop_at
+        self.optimizer.finish_next_qp = True    # whatever the deadline, one answer
+        try:
+            safe = self.optimizer.solve_follower(problem.x0, problem.goal, problem.ego_walls,
+                                                 fixed, plan, None, log, radii=radii)
+        finally:
+            self.optimizer.stop_at = None
         chosen, action = plan, 'kept'
         if safe.ok and np.all(np.isfinite(safe.controls)) and np.all(np.isfinite(safe.states)):
             chosen, action = safe, 'replanned'

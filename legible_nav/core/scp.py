@@ -20,6 +20,7 @@ from legible_nav.core import dynamics
 from legible_nav.core.datatypes import QPStat, SOLVED_STATUSES
 from legible_nav.core.inconvenience import convenience, goal_vector
 from legible_nav.core.obstacles import rows_at, rows_at_many, StaticRows
+from legible_nav.core.osqp_session import TIME_LIMIT_STATUS
 from legible_nav.core.params import AgentCost, Limits, SolverSettings
 from legible_nav.core.qp import QPSolution, TrajectoryQP
 from legible_nav.core.qp_cache import ShapeCache
@@ -267,6 +268,8 @@ class SCPAgent:
         self.settings = settings
         self.wall_slack_weight = wall_slack_weight
         self.budget_multiplier = 0.0
+        # whether the last follower solve was stopped by the step's deadline (a subclass's)
+        self.cut_by_deadline = False
 
     def reset(self) -> None:
         """Forget what carries over between MPC steps (new episode)."""
@@ -288,22 +291,31 @@ class SCPAgent:
     def solve_follower(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
                        others: np.ndarray, init: Trajectory, budget: float | None,
                        log: SolveLog | None = None, iterations: int | None = None,
-                       radii: np.ndarray | None = None) -> Trajectory:
+                       radii: np.ndarray | None = None,
+                       start_is_plan: bool = False) -> Trajectory:
         """
         Paper Problem 2 against the others' fixed plans ``others`` (M, N+1, 2).
 
         radii (M,): the collision radius against each of them (None: the cost's, for all).
+        A solve the step's deadline stops (``cut_by_deadline``) returns its last SCP
+        iterate, or ``init`` itself if ``start_is_plan`` (it is an answer to the others,
+        e.g. the last IBR round's) and no iteration finished; else it fails.
         """
         if self.cost.slack_weight == 0.0:
             others = others[:0]    # free slack: the agent never avoids (unaware human)
         radii = self.collision_radii(len(others), radii)
+        self.cut_by_deadline = False
         current = init
         for _ in range(iterations or self.cost.follower_iterations):
             nxt = self._follower_iteration(x0, goal, rows_at(walls, current.states), others,
                                            current, budget, log, radii)
             if nxt is None:
+                if self.cut_by_deadline and (current is not init or start_is_plan):
+                    return current
                 return Trajectory(current.states, current.controls, ok=False)
             current = nxt
+            if self.cut_by_deadline:
+                break           # an SQP answer the deadline stopped: no further iteration
         return current
 
     def _ideal_iteration(self, x0: np.ndarray, goal: np.ndarray, walls: np.ndarray,
@@ -349,6 +361,13 @@ class AgentOptimizer(SCPAgent):
         self.tolerance: float | None = None
         # m beyond the collision radius within which other agents' rows are always in
         self.screen_distance = SCREEN_DISTANCE
+        # when the follower solves must stop (a time.perf_counter() value; None: never;
+        # IBRSolver.solve under a deadline) and how many QPs that stopped so far
+        self.stop_at: float | None = None
+        self.deadline_cuts = 0
+        # the next follower QP runs to its end whatever stop_at says (the robot's first QP
+        # of a step, which the step's plan needs)
+        self.finish_next_qp = False
 
     def reset(self) -> None:
         """Drop warm starts (new episode)."""
@@ -366,6 +385,20 @@ class AgentOptimizer(SCPAgent):
             self._qps[key] = qp
         qp.session.tolerance = self.tolerance
         return qp
+
+    def _follower_qp_solve(self, qp: TrajectoryQP, *args, **kwargs) -> QPSolution:
+        """Solve a follower QP, stopping at stop_at unless it is the one to finish."""
+        qp.session.stop_at = None if self.finish_next_qp else self.stop_at
+        self.finish_next_qp = False
+        return qp.solve(*args, **kwargs)
+
+    def _stopped(self, sol: QPSolution) -> bool:
+        """Say whether the deadline stopped this solve; count it."""
+        if sol.status != TIME_LIMIT_STATUS:
+            return False
+        self.cut_by_deadline = True
+        self.deadline_cuts += 1
+        return True
 
     def _log(self, log: SolveLog | None, kind: str, sol: QPSolution) -> None:
         _record(log, self.name, kind, sol)
@@ -460,8 +493,10 @@ class AgentOptimizer(SCPAgent):
                            log: SolveLog | None, radii: np.ndarray) -> QPSolution:
         """One SCP iteration; with a budget, SQP on the budget until it holds exactly."""
         if budget is None:
-            sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls, radii=radii)
+            sol = self._follower_qp_solve(qp, x0, goal, lin.states, lin.controls, others,
+                                          walls, radii=radii)
             self._log(log, 'follower', sol)
+            self._stopped(sol)
             return sol
         s = self.settings
         g4 = goal_vector(goal)
@@ -472,18 +507,28 @@ class AgentOptimizer(SCPAgent):
         sol = None
         soft = False
         for _ in range(s.budget_iterations):
-            sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls, budget=budget,
-                           budget_lin=point, budget_multiplier=lam, soft_budget=soft,
-                           radii=radii)
+            solved = sol
+            sol = self._follower_qp_solve(
+                qp, x0, goal, lin.states, lin.controls, others, walls, budget=budget,
+                budget_lin=point, budget_multiplier=lam, soft_budget=soft, radii=radii)
             self._log(log, 'follower', sol)
-            if sol.status not in SOLVED_STATUSES and not soft:
+            stopped = self._stopped(sol)
+            if sol.status not in SOLVED_STATUSES and not soft and not stopped:
                 # A budget the linearised problem cannot meet: let its exact-penalty slack
                 # take up the excess from now on (qp.BUDGET_SLACK_PENALTY).
                 soft = True
-                sol = qp.solve(x0, goal, lin.states, lin.controls, others, walls,
-                               budget=budget, budget_lin=point, budget_multiplier=lam,
-                               soft_budget=True, radii=radii)
+                sol = self._follower_qp_solve(
+                    qp, x0, goal, lin.states, lin.controls, others, walls, budget=budget,
+                    budget_lin=point, budget_multiplier=lam, soft_budget=True, radii=radii)
                 self._log(log, 'follower', sol)
+                stopped = self._stopped(sol)
+            if stopped:
+                # the last correction's answer (its budget as linearised at the point
+                # before), if there was one
+                if solved is None:
+                    return sol
+                sol = solved
+                break
             if sol.status not in SOLVED_STATUSES:
                 self.budget_multiplier = 0.0
                 return sol
