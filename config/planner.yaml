@@ -108,3 +108,4 @@
       # stop_radius: 0.8                # m: the command guard keeps this from everyone; <= radius
       # look_ahead: 3.5                 # s: the guard takes people walking on this long
       # command_hold: 0.3               # s: the guard takes a command to last this long
+      # may_stop_within: 2.5            # m: people walking away this close may stop there

@@ -364,3 +364,46 @@ def test_safety_never_acts_against_the_cooperative_human():
         metrics, actions = episode_with_actions(run, 'ibr', True)
         assert set(actions) == {'clear'}, run
         assert metrics['min_dist'] >= 0.95
+
+
+def test_people_walking_away_within_reach_may_stop_and_no_one_else():
+    from legible_nav.core.safety import people_who_may_stop
+    humans = [[1.5, 0.0, 0.0, 1.0],             # walking away, near: may stop
+              [0.0, 1.5, -math.pi / 2, 1.0],    # walking at the robot
+              [4.0, 0.0, 0.0, 1.0],             # walking away, beyond reach
+              [1.0, 1.0, 0.0, 0.0]]             # standing already
+    problem = problem_with([0.0, 0.0, 0.0, 1.0], humans)
+    walking_off = dynamics.rollout(np.array([0.0, -2.0, -math.pi / 2, 0.8]), np.zeros((N, 2)),
+                                   DT)[:, :2]
+    problem = replace(problem, peripheral=walking_off[None])
+    params = robot_facing(method_preset('ours'))
+    assert params.safety.may_stop_within == 2.5
+    assert people_who_may_stop(problem, params).tolist() == [0, 4]   # peripheral after humans
+    off = with_overrides(params, {'safety.may_stop_within': 0.0})
+    assert people_who_may_stop(problem, off).tolist() == []
+    assert method_preset('ours').safety.may_stop_within == 0.0
+
+
+@pytest.mark.parametrize('may_stop', [2.5, 0.0])
+def test_a_person_walking_off_the_robots_way_is_given_room_where_they_are_in_case_they_stop(
+        may_stop):
+    """
+    Someone just off the robot's line, walking away from it, may stop or turn round there.
+
+    Walking on, they leave the way, and the robot without the hypothesis drives on past
+    where they are now, within the guard's stop radius of it; the robot with it keeps clear
+    of that point (here the re-solve takes it round).
+    """
+    person = np.array([1.6, 0.45, math.pi / 2, 1.0])
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 1.0], robot_goal=[10.0, 0.0],
+                      human_states=[person], human_goals=[[1.6, 10.0]])
+    params = with_overrides(method_preset('ours_safe'), {'safety.may_stop_within': may_stop})
+    result = Planner(params).plan(obs)
+    passing = float(np.hypot(*(result.robot_states[:, :2] - person[:2]).T).min())
+    stop_radius = params.safety.stop_radius
+    if may_stop:
+        assert passing >= stop_radius, (passing, result.diagnostics.message)
+        assert result.diagnostics.safety == 'replanned'
+    else:
+        assert passing < stop_radius and result.diagnostics.guard == 'clear', passing
+        assert result.diagnostics.safety == 'clear'

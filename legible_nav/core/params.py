@@ -268,6 +268,10 @@ class SafetyParams:
     command_hold: float = field(default=0.3, metadata=spec(
         0.0, 5.0, doc='the command guard: how long a command is taken to last before the '
         'next one (s; at least a step): a late planning step leaves the base on the last'))
+    may_stop_within: float = field(default=0.0, metadata=spec(
+        0.0, 20.0, doc='people walking away from the robot closer than this (m) may stop or '
+        'turn round where they are: the re-solve and the command guard keep clear of them '
+        'standing there too (0: off)'))
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -327,13 +331,18 @@ def robot_facing(params: PlannerParams) -> PlannerParams:
     agents' ideal problems started at their last ideal plans (``warm_ideals``).
     """
     tolerance = params.ibr_tolerance or ROBOT_IBR_TOLERANCE
-    return replace(params, safety=replace(params.safety, enabled=True),
+    may_stop = params.safety.may_stop_within or ROBOT_MAY_STOP_WITHIN
+    return replace(params, safety=replace(params.safety, enabled=True,
+                                          may_stop_within=may_stop),
                    ibr_tolerance=tolerance, warm_ideals=True)
 
 
 # The planner node ends IBR at its fixed point: once a round moves no agent's plan more than
 # this (m), the plans already answer each other to that (deviation #90, docs/performance.md).
 ROBOT_IBR_TOLERANCE = 0.02
+# The planner node's safety behaviour takes people walking away within this (m) as possibly
+# stopping where they are (deviation #102, docs/reliability.md B8).
+ROBOT_MAY_STOP_WITHIN = 2.5
 
 
 def method_preset(name: str) -> PlannerParams:

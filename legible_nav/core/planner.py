@@ -23,7 +23,8 @@ from legible_nav.core.params import Limits, method_preset, PlannerParams
 from legible_nav.core.prediction import (constant_velocity_positions, constant_velocity_states,
                                          inferred_goal)
 from legible_nav.core.qp import wall_rows
-from legible_nav.core.safety import Bodies, braking_controls, CommandGuard, SafetyLayer
+from legible_nav.core.safety import (Bodies, braking_controls, CommandGuard, people_who_may_stop,
+                                     SafetyLayer, standing_positions)
 from legible_nav.core.scp import goal_heading_near, Trajectory
 import numpy as np
 
@@ -202,15 +203,20 @@ class Planner:
         reach = abs(float(problem.x0[3])) * p.horizon * p.dt + p.safety.radius
         surface = problem.static.surface_samples(problem.x0[:2], reach, GUARD_SPACING)
         n_o, n_s = len(problem.obstacles), len(surface)
+        # people who may stop where they are, standing there (after everyone else)
+        may_stop = people_who_may_stop(problem, p)
+        standing = standing_positions(problem, may_stop, 0)[:, 0]
         bodies = Bodies.of(
-            labels + ['a static obstacle'] * n_s,
+            labels + ['a static obstacle'] * n_s
+            + [f'{labels[i]} (if they stop)' for i in may_stop],
             np.concatenate([humans[:, :2], problem.peripheral[:, 0], problem.obstacles[:, :2],
-                            surface[:, :2]]),
+                            surface[:, :2], standing]),
             np.concatenate([np.zeros(n_h + n_p),
                             problem.obstacles[:, 2] - p.ego.collision_radius / 2,
                             surface[:, 2] + p.safety.obstacle_stop_distance
-                            - p.safety.stop_radius]),
-            np.concatenate([walking, peripheral_velocity, np.zeros((n_o + n_s, 2))]))
+                            - p.safety.stop_radius, np.zeros(len(may_stop))]),
+            np.concatenate([walking, peripheral_velocity, np.zeros((n_o + n_s, 2)),
+                            np.zeros((len(may_stop), 2))]))
         plan = Trajectory(out.robot_states, out.robot_controls)
         chosen, report = self.guard.check(problem.x0, plan, bodies)
         out.diagnostics.guard = report.action
