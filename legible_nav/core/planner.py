@@ -23,8 +23,8 @@ from legible_nav.core.params import Limits, method_preset, PlannerParams
 from legible_nav.core.prediction import (constant_velocity_positions, constant_velocity_states,
                                          inferred_goal)
 from legible_nav.core.qp import wall_rows
-from legible_nav.core.safety import (Bodies, braking_controls, CommandGuard, people_who_may_stop,
-                                     SafetyLayer, standing_positions)
+from legible_nav.core.safety import (Bodies, braking_controls, CommandGuard, people_now,
+                                     people_who_may_stop, SafetyLayer)
 from legible_nav.core.scp import goal_heading_near, Trajectory
 import numpy as np
 
@@ -195,9 +195,7 @@ class Planner:
         """
         p = self.params
         n_h, n_p = len(problem.other_states), len(problem.peripheral)
-        humans = problem.other_states
-        walking = humans[:, 3:4] * np.column_stack([np.cos(humans[:, 2]), np.sin(humans[:, 2])])
-        peripheral_velocity = (problem.peripheral[:, 1] - problem.peripheral[:, 0]) / p.dt
+        people_xy, people_velocity = people_now(problem, p.dt)
         # static surfaces within the braking path's reach, edges sampled finely enough that
         # no part of one is missed by more than a centimetre
         reach = abs(float(problem.x0[3])) * p.horizon * p.dt + p.safety.radius
@@ -205,18 +203,16 @@ class Planner:
         n_o, n_s = len(problem.obstacles), len(surface)
         # people who may stop where they are, standing there (after everyone else)
         may_stop = people_who_may_stop(problem, p)
-        standing = standing_positions(problem, may_stop, 0)[:, 0]
         bodies = Bodies.of(
             labels + ['a static obstacle'] * n_s
             + [f'{labels[i]} (if they stop)' for i in may_stop],
-            np.concatenate([humans[:, :2], problem.peripheral[:, 0], problem.obstacles[:, :2],
-                            surface[:, :2], standing]),
+            np.concatenate([people_xy, problem.obstacles[:, :2], surface[:, :2],
+                            people_xy[may_stop]]),
             np.concatenate([np.zeros(n_h + n_p),
                             problem.obstacles[:, 2] - p.ego.collision_radius / 2,
                             surface[:, 2] + p.safety.obstacle_stop_distance
                             - p.safety.stop_radius, np.zeros(len(may_stop))]),
-            np.concatenate([walking, peripheral_velocity, np.zeros((n_o + n_s, 2)),
-                            np.zeros((len(may_stop), 2))]))
+            np.concatenate([people_velocity, np.zeros((n_o + n_s + len(may_stop), 2))]))
         plan = Trajectory(out.robot_states, out.robot_controls)
         chosen, report = self.guard.check(problem.x0, plan, bodies)
         out.diagnostics.guard = report.action

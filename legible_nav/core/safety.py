@@ -76,35 +76,34 @@ def braking_control(state: np.ndarray, params: PlannerParams) -> np.ndarray:
     return braking_controls(state, params)[0]
 
 
-def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarray:
-    """
-    Return the indices of the people who may stop where they are (``may_stop_within``).
-
-    Over the modelled humans, then the peripheral agents (as ``problem`` holds them): those
-    closer to the robot than ``may_stop_within`` and walking away from it. Walking away,
-    a person is behind the robot's crossing of their way; stopping or turning there, they
-    are where the robot passes.
-    """
-    within = params.safety.may_stop_within
+def people_now(problem: IBRProblem, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return the modelled humans', then the peripheral agents' positions and velocities now."""
     humans, peripheral = problem.other_states, problem.peripheral
-    if within <= 0.0 or not (len(humans) or len(peripheral)):
-        return np.zeros(0, int)
     xy = np.concatenate([humans[:, :2], peripheral[:, 0]])
     heading = humans[:, 2]
     velocity = np.concatenate([
         humans[:, 3:4] * np.column_stack([np.cos(heading), np.sin(heading)]),
-        (peripheral[:, 1] - peripheral[:, 0]) / params.dt])
+        (peripheral[:, 1] - peripheral[:, 0]) / dt])
+    return xy, velocity
+
+
+def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarray:
+    """
+    Return the indices of the people who may stop where they are (``may_stop_within``).
+
+    Over the modelled humans, then the peripheral agents (``people_now``): those closer to
+    the robot than ``may_stop_within`` and walking away from it. Walking away, a person is
+    behind the robot's crossing of their way; stopping or turning there, they are where the
+    robot passes.
+    """
+    within = params.safety.may_stop_within
+    if within <= 0.0 or not (len(problem.other_states) or len(problem.peripheral)):
+        return np.zeros(0, int)
+    xy, velocity = people_now(problem, params.dt)
     offset = xy - problem.x0[:2]
     near = np.einsum('kd,kd->k', offset, offset) < within * within
     away = np.einsum('kd,kd->k', offset, velocity) > 0.0
     return np.flatnonzero(near & away)
-
-
-def standing_positions(problem: IBRProblem, people: np.ndarray, steps: int) -> np.ndarray:
-    """Return (S, steps + 1, 2): the people (``people_who_may_stop``) standing still."""
-    xy = np.concatenate([problem.other_states[:, :2], problem.peripheral[:, 0]])[people] \
-        if len(people) else np.zeros((0, 2))
-    return np.repeat(xy[:, None, :], steps + 1, axis=1)
 
 
 @dataclass
@@ -161,7 +160,9 @@ class SafetyLayer:
         # what the plan must clear: the humans as they move now, the peripheral agents, and
         # the obstacles (beyond their extra radius over a person's)
         # and those who may stop where they are, standing there
-        standing = standing_positions(problem, people_who_may_stop(problem, p), p.horizon)
+        may_stop = people_who_may_stop(problem, p)
+        standing = np.repeat(people_now(problem, p.dt)[0][may_stop, None, :], p.horizon + 1,
+                             axis=1)
         bodies = np.concatenate([predictions, problem.peripheral, standing,
                                  problem.obstacle_positions(p.horizon)])
         extra = np.concatenate([np.zeros(len(predictions) + len(problem.peripheral)
