@@ -50,9 +50,11 @@ def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp
     ros_node.wait_for(lambda: odom.get_subscription_count() > 0, 30,
                       f'the viewer:\n{viewer.output()}')
     goal.publish(conv.goal_to_pose([10.0, 0.0, 0.0], node.get_clock().now().to_msg(), 'odom'))
-    time.sleep(1.5)              # a few frames after the data arrived
+    # a few frames after the data arrived (10 a second; fewer on a loaded machine: CI drew 4
+    # in 1.5 s once)
+    ros_node.wait_for(lambda: len(list(frames.glob('frame_*.png'))) >= 5, 15,
+                      f'5 frames:\n{viewer.output()}')
     written = sorted(frames.glob('frame_*.png'))
-    assert len(written) >= 5, viewer.output()
     image = imread(written[-2])  # the newest may still be being written
     white = np.ones(3)
     robot_disc = _pixels_near(image, 0.5 * np.array(conv.ROBOT_COLOR) + 0.5 * white)
