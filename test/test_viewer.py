@@ -50,15 +50,22 @@ def test_headless_viewer_draws_the_robot_and_the_human(start_node, ros_node, tmp
     ros_node.wait_for(lambda: odom.get_subscription_count() > 0, 30,
                       f'the viewer:\n{viewer.output()}')
     goal.publish(conv.goal_to_pose([10.0, 0.0, 0.0], node.get_clock().now().to_msg(), 'odom'))
-    # a few frames after the data arrived (10 a second; fewer on a loaded machine: CI drew 4
-    # in 1.5 s once)
-    ros_node.wait_for(lambda: len(list(frames.glob('frame_*.png'))) >= 5, 15,
-                      f'5 frames:\n{viewer.output()}')
-    written = sorted(frames.glob('frame_*.png'))
-    image = imread(written[-2])  # the newest may still be being written
+    # Frames as they are written (10 a second; fewer on a loaded machine: CI drew 4 in 1.5 s
+    # once), until one drawn after the data arrived shows both (or the deadline passes).
     white = np.ones(3)
-    robot_disc = _pixels_near(image, 0.5 * np.array(conv.ROBOT_COLOR) + 0.5 * white)
-    human_disc = _pixels_near(image, 0.5 * np.array(conv.HUMAN_COLOR) + 0.5 * white)
+    deadline = time.monotonic() + 20
+    while True:
+        written = sorted(frames.glob('frame_*.png'))
+        if len(written) >= 5:
+            image = imread(written[-2])  # the newest may still be being written
+            robot_disc = _pixels_near(image, 0.5 * np.array(conv.ROBOT_COLOR) + 0.5 * white)
+            human_disc = _pixels_near(image, 0.5 * np.array(conv.HUMAN_COLOR) + 0.5 * white)
+            if len(robot_disc) > 300 and len(human_disc) > 300:
+                break
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    assert len(written) >= 5, viewer.output()
     assert len(robot_disc) > 300 and len(human_disc) > 300, (len(robot_disc), len(human_disc))
     # The robot (x = 2 m) is drawn left of the human (x = 8 m), both on the centre line.
     width = image.shape[1]
