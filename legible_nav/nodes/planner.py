@@ -248,11 +248,10 @@ class PlanningStats:
 
     def _cpu_values(self) -> dict[str, float | None]:
         """Return the mean and p95 of the planning thread's CPU time per step."""
-        if not self.planning_cpu_ms.count:
-            return {'planning_cpu_ms_mean': None, 'planning_cpu_ms_p95': None}
-        cpu = self.planning_cpu_ms.recent()
-        return {'planning_cpu_ms_mean': float(cpu.mean()),
-                'planning_cpu_ms_p95': float(np.percentile(cpu, 95))}
+        cpu = self.planning_cpu_ms.recent() if self.planning_cpu_ms.count else np.zeros(0)
+        p95 = timing_stats(cpu, 'planning_cpu_ms_{}')['planning_cpu_ms_p95']
+        return {'planning_cpu_ms_mean': float(cpu.mean()) if cpu.size else None,
+                'planning_cpu_ms_p95': p95}
 
     def values(self, mode: str, reason: str, method: str) -> dict[str, Any]:
         """Return everything /diagnostics reports."""
