@@ -294,8 +294,9 @@ def test_robot_plan_under_a_past_deadline_still_answers_the_guessed_human(safety
     """
     The one follower solve the deadline leaves still avoids (the ideal plan would not).
 
-    Within the budget only partly (the guess does not yield); fully with the safety layer,
-    which runs whatever the deadline.
+    Within the budget only partly (the guess does not yield). With the safety layer, its
+    re-solve stops at the deadline before an answer ('late': the step keeps its time) and
+    the command guard, which runs whatever the deadline, turns the robot away.
     """
     params = with_overrides(method_preset('ours'), {'max_planning_ms': 1e-6,
                                                     'safety.enabled': safety})
@@ -307,7 +308,9 @@ def test_robot_plan_under_a_past_deadline_still_answers_the_guessed_human(safety
     assert min_gap(alone) < 0.3
     assert min_gap(result) > 0.4
     if safety:
-        assert result.diagnostics.safety == 'replanned'
+        diag = result.diagnostics
+        assert diag.safety == 'late' and 'the re-solve ran out of time' in diag.message
+        assert diag.guard not in ('', 'clear')
         assert min_gap(result) > 0.95
 
 

@@ -110,14 +110,19 @@ def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarra
 class SafetyReport:
     """What the safety layer did in one step."""
 
-    action: str                # 'clear' | 'replanned' | 'brake' | 'kept' (re-solve failed)
+    # 'clear' | 'replanned' | 'kept' (the re-solve failed) | 'late' (the deadline stopped it
+    # before it had an answer): with 'kept' and 'late' the IBR plan goes on to the guard
+    action: str
     clearance_before: float    # m, to the constant-velocity predictions, within check_time
     clearance_after: float
 
     def message(self) -> str:
         """One line for PlanDiagnostics.message."""
-        return (f'safety {self.action}: clearance to constant-velocity humans '
+        text = (f'safety {self.action}: clearance to constant-velocity humans '
                 f'{self.clearance_before:.2f} -> {self.clearance_after:.2f} m')
+        if self.action == 'late':
+            text += ' (the re-solve ran out of time: the IBR plan goes to the command guard)'
+        return text
 
 
 class SafetyLayer:
@@ -177,13 +182,12 @@ class SafetyLayer:
                                         s.radius),
                                 s.radius / 2 + problem.obstacles[:, 2]])
         self.optimizer.stop_at = stop_at
-        self.optimizer.finish_next_qp = True    # whatever the deadline, one answer
         try:
             safe = self.optimizer.solve_follower(problem.x0, problem.goal, problem.ego_walls,
                                                  fixed, plan, None, log, radii=radii)
         finally:
             self.optimizer.stop_at = None
-        chosen, action = plan, 'kept'
+        chosen, action = plan, 'late' if self.optimizer.cut_by_deadline else 'kept'
         if safe.ok and np.all(np.isfinite(safe.controls)) and np.all(np.isfinite(safe.states)):
             chosen, action = safe, 'replanned'
         after = clearance(chosen.states[:, :2], bodies, self.steps, extra)
