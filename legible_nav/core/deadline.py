@@ -26,9 +26,10 @@ import numpy as np
 #: at 10 Hz with time to spare. The paper's presets have none (0), as the offline
 #: experiments run them.
 ROBOT_MAX_PLANNING_MS = 80.0
-#: Steps over which the longest work after IBR is kept in reserve (2 s at 10 Hz): in a crowd
-#: the safety re-solve runs in about every other step, so one step's duration says little.
-AFTER_IBR_MEMORY = 20
+#: Steps over which the longest work after IBR is kept in reserve (10 s at 10 Hz): in a crowd
+#: the safety re-solve runs in about every other step and the guard's evasion in a few, so
+#: one step's duration says little, and a calm of 2 s left the next long one unreserved.
+AFTER_IBR_MEMORY = 100
 #: Time (s) kept beyond the reserves: a solve stopped at its time limit returns a few tenths
 #: of a millisecond later, and the work after it varies by as much around its reserve.
 STOP_MARGIN_S = 0.001
