@@ -272,6 +272,9 @@ class SafetyParams:
         0.0, 20.0, doc='people walking away from the robot closer than this (m) may stop or '
         'turn round where they are: the re-solve and the command guard keep clear of them '
         'standing there too (0: off)'))
+    may_turn_within: float = field(default=0.0, metadata=spec(
+        0.0, 20.0, doc='people walking away from the robot closer than this (m) may turn '
+        'back: the command guard also takes them walking back at their speed (0: off)'))
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -332,8 +335,10 @@ def robot_facing(params: PlannerParams) -> PlannerParams:
     """
     tolerance = params.ibr_tolerance or ROBOT_IBR_TOLERANCE
     may_stop = params.safety.may_stop_within or ROBOT_MAY_STOP_WITHIN
+    may_turn = params.safety.may_turn_within or ROBOT_MAY_TURN_WITHIN
     return replace(params, safety=replace(params.safety, enabled=True,
-                                          may_stop_within=may_stop),
+                                          may_stop_within=may_stop,
+                                          may_turn_within=may_turn),
                    ibr_tolerance=tolerance, warm_ideals=True)
 
 
@@ -343,6 +348,9 @@ ROBOT_IBR_TOLERANCE = 0.02
 # The planner node's safety behaviour takes people walking away within this (m) as possibly
 # stopping where they are (deviation #102, docs/reliability.md B8).
 ROBOT_MAY_STOP_WITHIN = 2.5
+# and those walking away within this (m) as possibly turning back, in the command guard
+# (deviation #103, docs/reliability.md B8).
+ROBOT_MAY_TURN_WITHIN = 1.5
 
 
 def method_preset(name: str) -> PlannerParams:

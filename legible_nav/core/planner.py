@@ -24,7 +24,8 @@ from legible_nav.core.prediction import (constant_velocity_positions, constant_v
                                          inferred_goal)
 from legible_nav.core.qp import wall_rows
 from legible_nav.core.safety import (Bodies, braking_controls, CommandGuard, people_now,
-                                     people_who_may_stop, SafetyLayer)
+                                     people_who_may_stop, people_who_may_turn_back,
+                                     SafetyLayer)
 from legible_nav.core.scp import goal_heading_near, Trajectory
 import numpy as np
 
@@ -202,17 +203,21 @@ class Planner:
         surface = problem.static.surface_samples(problem.x0[:2], reach, GUARD_SPACING)
         n_o, n_s = len(problem.obstacles), len(surface)
         # people who may stop where they are, standing there (after everyone else)
+        # and those who may turn back, walking back at their speed (after those)
         may_stop = people_who_may_stop(problem, p)
+        may_turn = people_who_may_turn_back(problem, p)
         bodies = Bodies.of(
             labels + ['a static obstacle'] * n_s
-            + [f'{labels[i]} (if they stop)' for i in may_stop],
+            + [f'{labels[i]} (if they stop)' for i in may_stop]
+            + [f'{labels[i]} (if they turn back)' for i in may_turn],
             np.concatenate([people_xy, problem.obstacles[:, :2], surface[:, :2],
-                            people_xy[may_stop]]),
+                            people_xy[may_stop], people_xy[may_turn]]),
             np.concatenate([np.zeros(n_h + n_p),
                             problem.obstacles[:, 2] - p.ego.collision_radius / 2,
                             surface[:, 2] + p.safety.obstacle_stop_distance
-                            - p.safety.stop_radius, np.zeros(len(may_stop))]),
-            np.concatenate([people_velocity, np.zeros((n_o + n_s + len(may_stop), 2))]))
+                            - p.safety.stop_radius, np.zeros(len(may_stop) + len(may_turn))]),
+            np.concatenate([people_velocity, np.zeros((n_o + n_s + len(may_stop), 2)),
+                            -people_velocity[may_turn]]))
         plan = Trajectory(out.robot_states, out.robot_controls)
         chosen, report = self.guard.check(problem.x0, plan, bodies)
         out.diagnostics.guard = report.action

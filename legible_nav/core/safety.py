@@ -87,16 +87,14 @@ def people_now(problem: IBRProblem, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return xy, velocity
 
 
-def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarray:
+def people_walking_away(problem: IBRProblem, params: PlannerParams, within: float
+                        ) -> np.ndarray:
     """
-    Return the indices of the people who may stop where they are (``may_stop_within``).
+    Return the indices of the people walking away from the robot closer than ``within`` (m).
 
-    Over the modelled humans, then the peripheral agents (``people_now``): those closer to
-    the robot than ``may_stop_within`` and walking away from it. Walking away, a person is
-    behind the robot's crossing of their way; stopping or turning there, they are where the
-    robot passes.
+    Over the modelled humans, then the peripheral agents (``people_now``); none if within
+    is 0.
     """
-    within = params.safety.may_stop_within
     if within <= 0.0 or not (len(problem.other_states) or len(problem.peripheral)):
         return np.zeros(0, int)
     xy, velocity = people_now(problem, params.dt)
@@ -104,6 +102,26 @@ def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarra
     near = np.einsum('kd,kd->k', offset, offset) < within * within
     away = np.einsum('kd,kd->k', offset, velocity) > 0.0
     return np.flatnonzero(near & away)
+
+
+def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarray:
+    """
+    Return the indices of the people who may stop where they are (``may_stop_within``).
+
+    Those walking away from the robot within that distance (``people_walking_away``).
+    Walking away, a person is behind the robot's crossing of their way; stopping or
+    turning there, they are where the robot passes.
+    """
+    return people_walking_away(problem, params, params.safety.may_stop_within)
+
+
+def people_who_may_turn_back(problem: IBRProblem, params: PlannerParams) -> np.ndarray:
+    """
+    Return the indices of the people who may turn back (``may_turn_within``).
+
+    Those walking away from the robot within that distance: turned round, they walk at it.
+    """
+    return people_walking_away(problem, params, params.safety.may_turn_within)
 
 
 @dataclass
