@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import math
+import re
 import time
 
 from legible_nav.core.datatypes import Observation, Wall
@@ -133,11 +134,16 @@ CROWD_MEASURED_S = 25.0
 CROWD_SLOPE_MB_PER_MIN = 7.0
 #: Measured windows at most, each after the last whose slope was over the bound.
 CROWD_WINDOWS = 3
+#: The closest the robot's centre may come to a person's in the crowd run (m), as the
+#: crowd soak's target: the shipped command guard keeps safety.stop_radius (0.8) from
+#: people walking on; people turning at a lane's end leave it less.
+CROWD_CLOSEST_M = 0.5
+CLOSEST_SINCE_START = re.compile(r'([0-9.]+) m since the start')
 
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_among_twenty_people_pacing_across_the_path_the_resident_set_stops_growing(
+def test_among_twenty_people_pacing_across_the_path_memory_stops_growing_and_no_one_is_hit(
         start_node, ros_node):
     # about 55 s: the shipped config in real time, people found under people/, a base
     # integrating cmd_vel (legible_nav.nodes.pacing_crowd)
@@ -171,4 +177,8 @@ def test_among_twenty_people_pacing_across_the_path_the_resident_set_stops_growi
     moving = [v for _, v, _ in world.commands_since(t0)]
     assert len(moving) > 10 * CROWD_MEASURED_S and max(moving) > 0.1, planner.output()
     assert planner.running and crowd.running, (planner.output(), crowd.output())
-    print(crowd.output().strip().splitlines()[-1])     # the closest approach (issue 19)
+    # the crowd reports the closest approach every 5 s; the last report covers the run
+    closest = [float(m) for m in CLOSEST_SINCE_START.findall(crowd.output())]
+    assert closest, crowd.output()
+    print(f'closest approach {closest[-1]:.3f} m over {len(closest) * 5} s')
+    assert closest[-1] >= CROWD_CLOSEST_M, (crowd.output(), planner.output())

@@ -407,3 +407,41 @@ def test_a_person_walking_off_the_robots_way_is_given_room_where_they_are_in_cas
     else:
         assert passing < stop_radius and result.diagnostics.guard == 'clear', passing
         assert result.diagnostics.safety == 'clear'
+
+
+def test_people_walking_away_close_by_may_turn_back_and_no_one_else():
+    from legible_nav.core.safety import people_who_may_turn_back
+    humans = [[1.0, 0.5, 0.0, 1.0],             # walking away, close: may turn back
+              [2.0, 0.0, 0.0, 1.0],             # walking away, beyond 1.5 m (may stop)
+              [0.0, 1.0, -math.pi / 2, 1.0],    # walking at the robot
+              [1.0, 0.0, 0.0, 0.0]]             # standing
+    problem = problem_with([0.0, 0.0, 0.0, 1.0], humans)
+    params = robot_facing(method_preset('ours'))
+    assert params.safety.may_turn_within == 1.5
+    assert people_who_may_turn_back(problem, params).tolist() == [0]
+    off = with_overrides(params, {'safety.may_turn_within': 0.0})
+    assert people_who_may_turn_back(problem, off).tolist() == []
+    assert method_preset('ours').safety.may_turn_within == 0.0
+
+
+@pytest.mark.parametrize('may_turn', [1.5, 0.0])
+def test_the_guard_keeps_room_for_a_person_walking_away_close_by_to_turn_back(may_turn):
+    """
+    Someone 1.4 m off, walking away across the robot's line, leaves it walking on.
+
+    Standing there they are 1 m from it, outside the stop radius; turned back, they walk
+    across the robot's way just as it gets there: with the hypothesis the guard does not let
+    the robot on at speed.
+    """
+    person = np.array([1.0, 1.0, math.pi / 2, 1.0])
+    obs = Observation(robot_state=[0.0, 0.0, 0.0, 1.2], robot_goal=[10.0, 0.0],
+                      human_states=[person], human_goals=[[1.0, 10.0]])
+    params = with_overrides(method_preset('ours_safe'), {'safety.may_turn_within': may_turn})
+    result = Planner(params).plan(obs)
+    diag = result.diagnostics
+    if may_turn:
+        assert diag.guard in ('brake', 'evade', 'stopped'), diag.message
+        assert 'human_0 (if they turn back)' in diag.message
+        assert result.robot_states[1, 3] < 1.2
+    else:
+        assert diag.guard == 'clear', diag.message
