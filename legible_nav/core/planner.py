@@ -196,7 +196,8 @@ class Planner:
         """
         p = self.params
         n_h, n_p = len(problem.other_states), len(problem.peripheral)
-        people_xy, people_velocity = people_now(problem, p.dt)
+        now = people_now(problem, p.dt)
+        people_xy, people_velocity = now
         # static surfaces within the braking path's reach, edges sampled finely enough that
         # no part of one is missed by more than a centimetre
         reach = abs(float(problem.x0[3])) * p.horizon * p.dt + p.safety.radius
@@ -204,8 +205,8 @@ class Planner:
         n_o, n_s = len(problem.obstacles), len(surface)
         # people who may stop where they are, standing there (after everyone else)
         # and those who may turn back, walking back at their speed (after those)
-        may_stop = people_who_may_stop(problem, p)
-        may_turn = people_who_may_turn_back(problem, p)
+        may_stop = people_who_may_stop(problem, p, now)
+        may_turn = people_who_may_turn_back(problem, p, now)
         bodies = Bodies.of(
             labels + ['a static obstacle'] * n_s
             + [f'{labels[i]} (if they stop)' for i in may_stop]

@@ -87,24 +87,25 @@ def people_now(problem: IBRProblem, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return xy, velocity
 
 
-def people_walking_away(problem: IBRProblem, params: PlannerParams, within: float
-                        ) -> np.ndarray:
+def people_walking_away(problem: IBRProblem, params: PlannerParams, within: float,
+                        now: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """
     Return the indices of the people walking away from the robot closer than ``within`` (m).
 
-    Over the modelled humans, then the peripheral agents (``people_now``); none if within
-    is 0.
+    Over the modelled humans, then the peripheral agents; ``now`` is ``people_now``'s answer
+    when the caller has it (else it is computed). None if within is 0.
     """
     if within <= 0.0 or not (len(problem.other_states) or len(problem.peripheral)):
         return np.zeros(0, int)
-    xy, velocity = people_now(problem, params.dt)
+    xy, velocity = people_now(problem, params.dt) if now is None else now
     offset = xy - problem.x0[:2]
     near = np.einsum('kd,kd->k', offset, offset) < within * within
     away = np.einsum('kd,kd->k', offset, velocity) > 0.0
     return np.flatnonzero(near & away)
 
 
-def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarray:
+def people_who_may_stop(problem: IBRProblem, params: PlannerParams,
+                        now: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """
     Return the indices of the people who may stop where they are (``may_stop_within``).
 
@@ -112,16 +113,17 @@ def people_who_may_stop(problem: IBRProblem, params: PlannerParams) -> np.ndarra
     Walking away, a person is behind the robot's crossing of their way; stopping or
     turning there, they are where the robot passes.
     """
-    return people_walking_away(problem, params, params.safety.may_stop_within)
+    return people_walking_away(problem, params, params.safety.may_stop_within, now)
 
 
-def people_who_may_turn_back(problem: IBRProblem, params: PlannerParams) -> np.ndarray:
+def people_who_may_turn_back(problem: IBRProblem, params: PlannerParams,
+                             now: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """
     Return the indices of the people who may turn back (``may_turn_within``).
 
     Those walking away from the robot within that distance: turned round, they walk at it.
     """
-    return people_walking_away(problem, params, params.safety.may_turn_within)
+    return people_walking_away(problem, params, params.safety.may_turn_within, now)
 
 
 @dataclass
@@ -183,9 +185,9 @@ class SafetyLayer:
         # what the plan must clear: the humans as they move now, the peripheral agents, and
         # the obstacles (beyond their extra radius over a person's)
         # and those who may stop where they are, standing there
-        may_stop = people_who_may_stop(problem, p)
-        standing = np.repeat(people_now(problem, p.dt)[0][may_stop, None, :], p.horizon + 1,
-                             axis=1)
+        now = people_now(problem, p.dt)
+        may_stop = people_who_may_stop(problem, p, now)
+        standing = np.repeat(now[0][may_stop, None, :], p.horizon + 1, axis=1)
         bodies = np.concatenate([predictions, problem.peripheral, standing,
                                  problem.obstacle_positions(p.horizon)])
         extra = np.concatenate([np.zeros(len(predictions) + len(problem.peripheral)
