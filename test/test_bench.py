@@ -9,11 +9,13 @@ import subprocess
 import sys
 import time
 
+from legible_nav.core.deadline import ROBOT_MAX_PLANNING_MS
 from legible_nav.core.planner import Planner
 from legible_nav.core.qp import TrajectoryQP
 from legible_nav.evaluation.bench_problems import (CROWD_PERIPHERAL, CROWD_RADIUS,
                                                    crowd_scenario, Episode, MOST_HUMANS,
                                                    problem_set, QUICK_CROWD_HUMANS,
+                                                   QUICK_CROWD_NODE_CASES,
                                                    QUICK_SCALING_STEPS, record_episode)
 from legible_nav.evaluation.bench_qp import observed_solves, split_ours
 from legible_nav.evaluation.metrics import timing_stats
@@ -82,8 +84,15 @@ def test_scaling_has_one_row_per_case(quick_bench):
 def test_crowd_cases_time_a_circle_crossing_of_the_modelled_people(quick_bench):
     result, _ = quick_bench
     rows = result['crowd']
-    assert {(r['humans'], r['peripheral']) for r in rows} == set(
+    paper = [r for r in rows if r['deadline_ms'] == 0]
+    node = [r for r in rows if r['deadline_ms'] > 0]
+    assert {(r['humans'], r['peripheral']) for r in paper} == set(
         itertools.product(QUICK_CROWD_HUMANS, CROWD_PERIPHERAL))
+    # the planner node's cases under its deadline, with how many steps it cut short
+    assert [(r['humans'], r['peripheral']) for r in node] == list(QUICK_CROWD_NODE_CASES)
+    assert all(r['deadline_ms'] == ROBOT_MAX_PLANNING_MS and 0 <= r['cut_steps'] <= r['steps']
+               for r in node)
+    assert all(r['cut_steps'] == 0 for r in paper)
     assert all(positive(r['median_ms']) and r['steps'] == QUICK_SCALING_STEPS for r in rows)
     crowd = crowd_scenario(16, 20, seed=0)
     assert len(crowd.humans) == 16 and len(crowd.peripheral) == 20

@@ -238,7 +238,12 @@ def test_a_grid_runs_every_point_with_the_same_seeds_and_the_summary_per_point(t
     assert [(r['method'], r['variant']) for r in rows] == [
         *(('ours', f'{p};ibr_rounds=2') for p in points), ('sfm', '')]
     assert {(r['run'], r['seed']) for r in rows} == {('0', '5')}
-    assert len({r['robot_jerk'] for r in rows}) == 5            # five different robots
+    # each point's markup reaches its robot (the budget, never binding with the person
+    # this far off, leaves the same markup's robots alike)
+    jerk = {r['variant']: r['robot_jerk'] for r in rows}
+    for b in (0.1, 0.4):
+        assert jerk[f'ego.budget={b};ego.markup=0.9;ibr_rounds=2'] != \
+            jerk[f'ego.budget={b};ego.markup=1.1;ibr_rounds=2']
     summary = (out / 'summary.md').read_text()
     for p in points:        # one set of tables per point, each with the baseline
         section = summary.split(f'## Variant `{p}`, human model: constant_velocity')[1]

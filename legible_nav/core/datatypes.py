@@ -113,6 +113,11 @@ class PlanDiagnostics:
     message: str = ''
 
     @property
+    def deadline_cut(self) -> bool:
+        """Tell whether the step's deadline cut its IBR short (``Planner._diagnostics``)."""
+        return self.message.startswith('deadline')
+
+    @property
     def qp_failures(self) -> int:
         """Count the solves OSQP did not finish as solved."""
         return sum(1 for s in self.qp_stats if s.status not in SOLVED_STATUSES)

@@ -34,6 +34,13 @@ OSQP_RHO = 0.3
 # tolerance, with the answers as close to the exact ones (docs/performance.md).
 OSQP_ALPHA = 1.4
 OSQP_RHO_INTERVAL = 25
+# OSQP's Ruiz equilibration (its default: 10 passes) off. It scales the problem once, at
+# set-up, for the values of that first solve; every later solve of the session writes new
+# values (a budget multiplier's Hessian, collision rows moving with the plans), and the
+# stale scaling then slowed ADMM: in a crowd's dense steps 5x the iterations at the same
+# accuracy. The QP scales its own rows exactly at every solve (qp.py), which is what the
+# equilibration was for (docs/performance.md).
+OSQP_SCALING = 0
 #: OSQP's status of a solve stopped by its time limit (``OSQPSession.stop_at``).
 TIME_LIMIT_STATUS = 'run time limit reached'
 #: OSQP's default time limit (s), which is none in practice; its setting must be positive.
@@ -167,7 +174,8 @@ class OSQPSession:
                       eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
                       check_termination=s.check_termination, polishing=s.polishing,
                       warm_starting=True, eps_prim_inf=1e-6, eps_dual_inf=1e-6, rho=OSQP_RHO,
-                      alpha=OSQP_ALPHA, adaptive_rho_interval=OSQP_RHO_INTERVAL)
+                      alpha=OSQP_ALPHA, adaptive_rho_interval=OSQP_RHO_INTERVAL,
+                      scaling=OSQP_SCALING)
         # The compiled solver behind the Python wrapper: its update/solve calls skip the
         # wrapper's per-call checks and result objects (docs/performance.md).
         self._solver = _CompiledSolver(wrapper)

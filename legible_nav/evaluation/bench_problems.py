@@ -15,6 +15,7 @@ import math
 from typing import Callable, Iterator, Sequence
 
 from legible_nav.core.datatypes import Observation, PlanResult
+from legible_nav.core.deadline import ROBOT_MAX_PLANNING_MS
 from legible_nav.core.params import method_preset, PlannerParams, robot_facing, with_overrides
 from legible_nav.core.planner import Planner
 from legible_nav.sim.data_files import config_path
@@ -37,6 +38,12 @@ QUICK_SCALING_STEPS = 3
 CROWD_HUMANS = (1, 2, 4, 8, 12, 16)
 QUICK_CROWD_HUMANS = (1, 8)
 CROWD_PERIPHERAL = (0, 20)
+# The crowd targets' own cases: 20 people of whom 6 modelled (also among the paper's
+# settings), and the cases timed as the planner node plans (safety on, its deadline), whose
+# rows also say in how many steps the deadline cut IBR short.
+CROWD_MIXED = ((6, 14),)
+CROWD_NODE_CASES = ((6, 14), (12, 0))
+QUICK_CROWD_NODE_CASES = ((6, 14),)
 CROWD_RADIUS = 6.0                 # m: the people's circle round the middle of the robot's way
 
 
@@ -189,11 +196,22 @@ def horizon_cases(horizons: Sequence[int], max_planning_ms: float = 0.0
 
 def crowd_cases(quick: bool, seed: int
                 ) -> Iterator[tuple[int, int, int, PlannerParams, Scenario]]:
-    """Yield (humans, peripheral, horizon, params, scenario) of every crowd case."""
+    """
+    Yield (humans, peripheral, horizon, params, scenario) of every crowd case.
+
+    ``ours`` (the paper's settings, no deadline) for every count of modelled and peripheral
+    people, then the node's cases with the planner node's core defaults (``robot_facing``,
+    the ROBOT_MAX_PLANNING_MS deadline).
+    """
     steps = QUICK_SCALING_STEPS if quick else SCALING_STEPS
-    params = method_preset('ours')
-    for n_h in QUICK_CROWD_HUMANS if quick else CROWD_HUMANS:
-        for n_p in CROWD_PERIPHERAL:
-            scenario = dataclasses.replace(crowd_scenario(n_h, n_p, seed),
-                                           duration=(steps + 1) * params.dt)
-            yield n_h, n_p, params.horizon, params, scenario
+    paper = method_preset('ours')
+    node = dataclasses.replace(robot_facing(paper), max_planning_ms=ROBOT_MAX_PLANNING_MS)
+    counts = [(n_h, n_p) for n_h in (QUICK_CROWD_HUMANS if quick else CROWD_HUMANS)
+              for n_p in CROWD_PERIPHERAL]
+    cases = [(paper, n_h, n_p) for n_h, n_p in counts + ([] if quick else list(CROWD_MIXED))]
+    cases += [(node, n_h, n_p)
+              for n_h, n_p in (QUICK_CROWD_NODE_CASES if quick else CROWD_NODE_CASES)]
+    for params, n_h, n_p in cases:
+        scenario = dataclasses.replace(crowd_scenario(n_h, n_p, seed),
+                                       duration=(steps + 1) * params.dt)
+        yield n_h, n_p, params.horizon, params, scenario

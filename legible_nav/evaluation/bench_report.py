@@ -76,8 +76,10 @@ def report(r: dict[str, Any]) -> str:
     if 'scaling' in r:
         lines += _scaling_lines(r['scaling'])
     if 'crowd' in r:
-        lines += ['crowd cases: a circle crossing of the modelled people (constant velocity)']
-        lines += _scaling_lines(r['crowd'])
+        lines += ['crowd cases: a circle crossing of the modelled people (constant velocity); '
+                  'deadline 0: ours as the paper plans, else as the planner node plans '
+                  '(safety on, its deadline; cut: steps whose IBR the deadline cut short)']
+        lines += _columns_table(_CROWD_COLUMNS, r['crowd'])
     for deadline in sorted({row['deadline_ms'] for row in r.get('horizons', [])}):
         lines += [f'planning time against the horizon, as the node plans (safety on, one '
                   f'human), deadline {deadline:g} ms (0 = none)']
@@ -191,6 +193,9 @@ _SCALING_COLUMNS = (('humans', '{humans}'), ('peripheral', '{peripheral}'),
                     *((f'{clock}{stat} ms', f'{{{key}{stat}_ms:.2f}}')
                       for clock, key in (('', ''), ('CPU ', 'cpu_'))
                       for stat in ('median', 'p95', 'max')))
+
+_CROWD_COLUMNS = (*_SCALING_COLUMNS[:2], ('deadline ms', '{deadline_ms:g}'),
+                  *_SCALING_COLUMNS[3:], ('cut', '{cut_steps} of {steps}'))
 
 
 def _columns_table(columns: Sequence[tuple[str, str]],

@@ -41,6 +41,7 @@ class _StepTimer:
         self.inner = inner
         self.wall_ms: list[float] = []
         self.cpu_ms: list[float] = []
+        self.cut: list[bool] = []       # whether the deadline cut the step's IBR short
 
     def reset(self) -> None:
         self.inner.reset()
@@ -51,6 +52,7 @@ class _StepTimer:
         result = self.inner.plan(obs)
         self.wall_ms.append(1e3 * (time.perf_counter() - tic))
         self.cpu_ms.append(1e3 * (time.thread_time() - cpu))
+        self.cut.append(result.diagnostics.deadline_cut)
         return result
 
 
@@ -204,5 +206,7 @@ def scaling(quick: bool, seed: int, cases: Callable = scaling_cases) -> list[dic
                      **ms_stats(policy.wall_ms[1:]),
                      **timing_stats(policy.cpu_ms[1:], 'cpu_{}_ms', math.nan),
                      'first_step_ms': float(policy.wall_ms[0]),
-                     'steps': len(policy.wall_ms) - 1})
+                     'steps': len(policy.wall_ms) - 1,
+                     'deadline_ms': params.max_planning_ms,
+                     'cut_steps': int(sum(policy.cut[1:]))})
     return rows

@@ -215,7 +215,7 @@ class PlanningStats:
             self.last_result = result
             for s in diag.qp_stats:
                 self.qp_status[s.status] += 1
-            hit = diag.message.startswith('deadline')
+            hit = diag.deadline_cut
             self.deadline_hits += hit
             self.guard, self.safety = diag.guard, diag.safety
             self.guard_actions[diag.guard] += 1
