@@ -195,3 +195,40 @@ def test_a_group_of_three_closes_up_and_walks_together():
     assert spread[0] == pytest.approx(2.0)
     assert spread[60:].max() < 1.4                      # closed up after 6 s, and stays so
     assert states[-1, :, 0].min() > 6.0                 # while walking on
+
+
+def test_keeping_right_turns_the_push_of_someone_ahead_to_the_right():
+    # someone 3 m straight ahead walking at the agent: the plain model pushes straight back
+    obs = Observation(robot_state=np.array([0.0, 0.0, 0.0, 1.0]), robot_goal=np.array([9.0, 0.0]),
+                      human_states=np.array([[3.0, 0.0, math.pi, 1.0]]))
+    plain = social_force(obs, SFMParams())
+    keeping_right = social_force(obs, SFMParams(passing_turn=0.3))
+    assert abs(plain[1]) < 1e-12
+    assert keeping_right[1] < -0.05                     # to the right of the way (-y)
+    assert SFMParams().passing_turn == 0.0              # the robot baseline: the reference's
+
+
+def test_twenty_sfm_people_crossing_a_circle_all_reach_the_far_side():
+    """
+    The shipped 20-person circle crossing, every person SFM, the robot SFM: they keep right.
+
+    Without the passing side (#104) they stop in a ring round the centre facing each other:
+    4 of 20 arrived in 40 s (seed 0), the closest two 0.47 m apart; with it all 20 by 39.2 s,
+    never closer than 0.735 m.
+    """
+    import dataclasses
+    from legible_nav.sim.data_files import config_path
+    from legible_nav.sim.policies import make_robot_policy
+    from legible_nav.sim.scenarios import load_scenario_file
+    from legible_nav.sim.world import run_episode
+    shipped = load_scenario_file(config_path('scenarios/circle_crossing_20.yaml'))
+    scenario = dataclasses.replace(
+        shipped, duration=40.0,
+        humans=tuple(dataclasses.replace(h, model='sfm') for h in shipped.humans))
+    result = run_episode(scenario, make_robot_policy('sfm'), 'sfm', seed=0, method='sfm')
+    people = result.human_states[:, :, :2]                           # (20, T, 2)
+    to_goal = np.hypot(*(people[:, -1] - result.human_goals[:, :2]).T)
+    assert np.all(to_goal <= scenario.goal_tolerance + 0.05), to_goal.round(2)
+    pairs = np.hypot(*(people[:, None] - people[None]).transpose(3, 0, 1, 2))
+    pairs[np.arange(20), np.arange(20)] = np.inf
+    assert pairs.min() >= 0.65                           # no two people touch (0.6 m)

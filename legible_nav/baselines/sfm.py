@@ -34,6 +34,15 @@ observation's humans) is pulled toward the group's centre of mass c with
 (their threshold); their gaze term and the extra in-group repulsion are left out (the
 agents' own repulsion keeps mates apart).
 
+**Addition:** a passing side, for simulated crowds (``passing_turn``, 0 = off, the robot
+baseline's default; ``sim.humans`` gives SFM people 0.3 rad). The repulsion of every agent
+within the field of view is turned that far counter-clockwise: an agent ahead pushes as if
+it stood a little to the left, so the ego agent steps to its right, and two people meeting
+head-on both keep right (the side ORCA's blocked people turn to, deviation #54). Without it
+the sideways parts of a symmetric crowd's repulsions cancel: 20 people crossing a circle
+stop in a ring about 3 m round its centre, facing each other, and none arrives; with it
+they wheel round the centre to the right and get through (deviation #104).
+
 Constants: tau = 2 s, A = 2 m^2/s^2, B = 2 m, psi = pi/6, c = 0.3 (the reference's), step time
 dt_step = 2 s (Helbing & Molnar's Delta t), desired speed v_des = v_max = 1.5 m/s.
 **Deviation:** the reference drives at 2 m/s without limits; here the common limits hold.
@@ -91,6 +100,7 @@ class SFMParams:
     group_strength: float = 1.0      # Moussaid's beta_1: pull to the group's centre (m/s^2)
     arrival_deceleration: float = 1.0   # b: speed capped by sqrt(2 b d) near the goal; 0 off
     speed_epsilon: float = 0.1       # omega = F_lat / max(v, speed_epsilon) (m/s)
+    passing_turn: float = 0.0        # others in view repel turned this far left (rad); 0 off
     limits: Limits = field(default_factory=Limits)
     dt: float = 0.1                  # control period (s)
     horizon: int = 25                # steps of the returned rollout
@@ -111,6 +121,7 @@ class SFMParams:
         check_range('arrival_deceleration', self.arrival_deceleration, 0.0,
                     self.limits.accel_max)
         check_range('speed_epsilon', self.speed_epsilon, 0.0, 10.0, low_open=True)
+        check_range('passing_turn', self.passing_turn, 0.0, math.pi / 2)
         check_range('dt', self.dt, 0.0, 1.0, low_open=True)
         check_range('horizon', self.horizon, 1, 400)
 
@@ -173,6 +184,12 @@ def fov_weight(desired: np.ndarray, force: np.ndarray, params: SFMParams) -> flo
         else params.outside_weight
 
 
+def turned_left(vector: np.ndarray, angle: float) -> np.ndarray:
+    """Return the 2-D vector rotated counter-clockwise by angle (rad)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1]])
+
+
 def surface_force(normal: np.ndarray, distance: float, params: SFMParams) -> np.ndarray:
     """Helbing & Molnar's wall repulsion along normal, at distance less the radius."""
     gap = distance - params.radius
@@ -210,7 +227,12 @@ def social_force(obs: Observation, params: SFMParams, group: tuple[int, ...] = (
         np.array([math.cos(state[2]), math.sin(state[2])])
     for other in np.vstack([obs.human_states, obs.peripheral_states]):
         f = repulsion(state[:2], other, params)
-        force = force + fov_weight(desired, f, params) * f
+        weight = fov_weight(desired, f, params)
+        if params.passing_turn > 0 and weight == 1.0:
+            # in view: as if it stood a little to the left, so the agent keeps right (the
+            # tie-break a symmetric crowd lacks); behind or beside, left as it is
+            f = turned_left(f, params.passing_turn)
+        force = force + weight * f
     if params.wall_strength > 0:
         for wall in obs.walls:
             force = force + wall_force(state[:2], wall, params)

@@ -5,7 +5,8 @@ A planning human is the same IBR planner as the robot's, seen from the human's s
 own parameters (``params.human_preset``) and its own model of the robot; the robot never sees
 those. The constant-velocity human keeps its speed and heading. The crowd models are
 reactive and cheap, for many people: ``sfm`` the social force model (``baselines.sfm``, with
-the static obstacles and, for a human in a group, the pull to its group's centre) and
+the static obstacles, a preference for passing others on the right and, for a human in a
+group, the pull to its group's centre) and
 ``orca`` optimal reciprocal collision avoidance (``baselines.orca``). Control noise is added
 by the simulation (``world.World``), not here, so every model gets the same noise treatment.
 """
@@ -23,6 +24,9 @@ import numpy as np
 
 
 CROWD_MODELS = ('sfm', 'orca')
+#: rad: simulated SFM people keep right (sfm.SFMParams.passing_turn, deviation #104); the
+#: robot baseline keeps the reference's model (0).
+CROWD_PASSING_TURN = 0.3
 HUMAN_MODELS = HUMAN_PLANNER_MODELS + ('constant_velocity',) + CROWD_MODELS
 
 
@@ -72,7 +76,8 @@ class SocialForceHuman:
 
     def __init__(self, group: tuple[int, ...] = (), params: SFMParams | None = None) -> None:
         self.group = tuple(group)
-        self.params = params if params is not None else SFMParams()
+        self.params = params if params is not None else \
+            SFMParams(passing_turn=CROWD_PASSING_TURN)
 
     def reset(self) -> None:
         """Nothing to forget: the model is memoryless."""
