@@ -1,5 +1,6 @@
 """The social-force baseline: Helbing & Molnar forces, clipped DEU controls, a plan."""
 
+import dataclasses
 import math
 
 from legible_nav.baselines.sfm import (ellipse_semi_minor, force_to_control, fov_weight, repulsion,
@@ -7,6 +8,10 @@ from legible_nav.baselines.sfm import (ellipse_semi_minor, force_to_control, fov
 from legible_nav.core import dynamics
 from legible_nav.core.conditioning import InvalidObservation
 from legible_nav.core.datatypes import Observation, Wall
+from legible_nav.sim.data_files import config_path
+from legible_nav.sim.policies import make_robot_policy
+from legible_nav.sim.scenarios import load_scenario_file
+from legible_nav.sim.world import run_episode
 import numpy as np
 import pytest
 
@@ -216,11 +221,6 @@ def test_twenty_sfm_people_crossing_a_circle_all_reach_the_far_side():
     4 of 20 arrived in 40 s (seed 0), the closest two 0.47 m apart; with it all 20 by 39.2 s,
     never closer than 0.735 m.
     """
-    import dataclasses
-    from legible_nav.sim.data_files import config_path
-    from legible_nav.sim.policies import make_robot_policy
-    from legible_nav.sim.scenarios import load_scenario_file
-    from legible_nav.sim.world import run_episode
     shipped = load_scenario_file(config_path('scenarios/circle_crossing_20.yaml'))
     scenario = dataclasses.replace(
         shipped, duration=40.0,
