@@ -619,9 +619,11 @@ def test_people_coming_and_going_are_tracked_modelled_up_to_the_cap_and_dropped_
             changes += [(pid, [2.0 + 0.5 * i, (-1) ** i * (0.5 + 0.1 * i), math.pi, 0.3])
                         for i, pid in enumerate(ids)]
         names = {f'people/{pid}' for pid in ids}
+        # (every one of them modelled or over the cap: a step that still predicts them all at
+        # constant velocity, as while their tracks settle, is not the one to judge)
         diag = diag_after(len(world.diagnostics), lambda d: names <= set(
             d['people_discovered'].split(',')) and names <= set(d['humans_modelled'].split(
-                ',')) | set(d['agents_constant_velocity'].split(',')), f'wave {wave} tracked')
+                ',')) | set(d['humans_over_cap'].split(',')), f'wave {wave} tracked')
         # the fixed human of FakeWorld competes for the three places too
         modelled = set(diag['humans_modelled'].split(','))
         assert len(modelled) == 3 and modelled <= names | {'human'}, diag

@@ -414,11 +414,13 @@ def test_people_walking_away_close_by_may_turn_back_and_no_one_else():
     humans = [[1.0, 0.5, 0.0, 1.0],             # walking away, close: may turn back
               [2.0, 0.0, 0.0, 1.0],             # walking away, beyond 1.5 m (may stop)
               [0.0, 1.0, -math.pi / 2, 1.0],    # walking at the robot
-              [1.0, 0.0, 0.0, 0.0]]             # standing
+              [1.0, 0.0, 0.0, 0.0],             # standing
+              [-1.0, 0.5, math.pi, 1.0],        # passed head-on, walking on: would follow
+              [0.3, -1.0, -math.pi / 2, 1.0]]   # walking away across the robot's line
     problem = problem_with([0.0, 0.0, 0.0, 1.0], humans)
     params = robot_facing(method_preset('ours'))
     assert params.safety.may_turn_within == 1.5
-    assert people_who_may_turn_back(problem, params).tolist() == [0]
+    assert people_who_may_turn_back(problem, params).tolist() == [0, 5]
     off = with_overrides(params, {'safety.may_turn_within': 0.0})
     assert people_who_may_turn_back(problem, off).tolist() == []
     assert method_preset('ours').safety.may_turn_within == 0.0

@@ -34,13 +34,17 @@ OSQP_RHO = 0.3
 # tolerance, with the answers as close to the exact ones (docs/performance.md).
 OSQP_ALPHA = 1.4
 OSQP_RHO_INTERVAL = 25
-# OSQP's Ruiz equilibration (its default: 10 passes) off. It scales the problem once, at
-# set-up, for the values of that first solve; every later solve of the session writes new
-# values (a budget multiplier's Hessian, collision rows moving with the plans), and the
-# stale scaling then slowed ADMM: in a crowd's dense steps 5x the iterations at the same
-# accuracy. The QP scales its own rows exactly at every solve (qp.py), which is what the
+# OSQP's Ruiz equilibration (passes at set-up; OSQP's default 10) off. It scales the problem
+# once, at set-up, for the values of that first solve; every later solve of the session
+# writes new values (a budget multiplier's Hessian, collision rows moving with the plans),
+# and the stale scaling then slowed ADMM: in a crowd's dense steps 5x the iterations at the
+# same accuracy. The QP scales its own rows exactly at every solve (qp.py), which is what the
 # equilibration was for (docs/performance.md).
 OSQP_SCALING = 0
+# A QP without a trust region (OC, vIBR: beta = 0) is badly conditioned for ADMM; there the
+# equilibration still pays: without it OC fell back to its last plan 8x as often
+# (docs/performance.md).
+OSQP_SCALING_WITHOUT_TRUST_REGION = 10
 #: OSQP's status of a solve stopped by its time limit (``OSQPSession.stop_at``).
 TIME_LIMIT_STATUS = 'run time limit reached'
 #: OSQP's default time limit (s), which is none in practice; its setting must be positive.
@@ -63,8 +67,10 @@ class OSQPSession:
     """One OSQP solver for a QP whose sparsity patterns never change."""
 
     def __init__(self, settings: SolverSettings, p_pattern: CSCPattern,
-                 a_pattern: CSCPattern) -> None:
+                 a_pattern: CSCPattern, equilibrate: bool = False) -> None:
+        """equilibrate: let OSQP equilibrate at set-up (a QP without a trust region)."""
         self.settings = settings
+        self.scaling = OSQP_SCALING_WITHOUT_TRUST_REGION if equilibrate else OSQP_SCALING
         self.p_pattern = p_pattern
         self.a_pattern = a_pattern
         self._solver: _CompiledSolver | None = None
@@ -175,7 +181,7 @@ class OSQPSession:
                       check_termination=s.check_termination, polishing=s.polishing,
                       warm_starting=True, eps_prim_inf=1e-6, eps_dual_inf=1e-6, rho=OSQP_RHO,
                       alpha=OSQP_ALPHA, adaptive_rho_interval=OSQP_RHO_INTERVAL,
-                      scaling=OSQP_SCALING)
+                      scaling=self.scaling)
         # The compiled solver behind the Python wrapper: its update/solve calls skip the
         # wrapper's per-call checks and result objects (docs/performance.md).
         self._solver = _CompiledSolver(wrapper)

@@ -113,7 +113,8 @@ class TrajectoryQP:
         self.reach = limits.accel_max * dt * np.arange(1, self.N + 1)
         self.u_max = np.array([limits.omega_max, limits.accel_max])
         self._collision_coef = np.empty((self.M, self.N, 3))      # (reused by every solve)
-        self.session = OSQPSession(settings, self.p_pattern, self.a_pattern)
+        self.session = OSQPSession(settings, self.p_pattern, self.a_pattern,
+                                   equilibrate=min(c.trust_weight for c in costs) <= 0.0)
         self._budget_scale = 1.0
         self._last_lam = 0.0
         self._bounds_x0 = b''

@@ -34,6 +34,12 @@ from legible_nav.core.scp import AgentOptimizer, SolveLog, Trajectory
 import numpy as np
 
 
+# Someone walking away against the robot's heading, within this angle (rad) of it, has just
+# passed it head-on: turned round, they would follow it, not walk into its way, and taking
+# them so made the guard brake after every head-on pass (deviation #103).
+PASSED_HEAD_ON = math.pi / 4
+
+
 def clearance(positions: np.ndarray, predictions: np.ndarray, steps: int,
               extra: np.ndarray | None = None) -> float:
     """
@@ -122,8 +128,17 @@ def people_who_may_turn_back(problem: IBRProblem, params: PlannerParams,
     Return the indices of the people who may turn back (``may_turn_within``).
 
     Those walking away from the robot within that distance: turned round, they walk at it.
+    Not those walking against the robot's heading (within PASSED_HEAD_ON of it), who have
+    just passed it head-on: turned round, they would walk its way behind it.
     """
-    return people_walking_away(problem, params, params.safety.may_turn_within, now)
+    away = people_walking_away(problem, params, params.safety.may_turn_within, now)
+    if not len(away):
+        return away
+    _, velocity = people_now(problem, params.dt) if now is None else now
+    heading = problem.x0[2]
+    along = velocity[away] @ np.array([math.cos(heading), math.sin(heading)])
+    speed = np.linalg.norm(velocity[away], axis=1)
+    return away[along >= -math.cos(PASSED_HEAD_ON) * speed]
 
 
 @dataclass
