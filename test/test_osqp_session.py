@@ -186,7 +186,7 @@ def test_a_ctrl_c_that_osqp_caught_is_handed_on(monkeypatch):
 
 @pytest.mark.parametrize('trust_weight', [0.0, AgentCost().trust_weight])
 def test_osqp_equilibrates_only_the_qps_without_a_trust_region(trust_weight):
-    """OC's and vIBR's QPs (no trust region) keep OSQP's equilibration; the others go without."""
+    """The QPs of OC and vIBR (no trust region) keep OSQP's equilibration; others go without."""
     qp = TrajectoryQP(QPShape(N, 2, 1, True), AgentCost(trust_weight=trust_weight), Limits(),
                       DT, SolverSettings(), 1e4)
     qp.solve(X0, GOAL, straight_line_guess(X0, GOAL, N, DT).states, np.zeros((N, 2)), others(),
