@@ -107,7 +107,8 @@ class PlanDiagnostics:
     max_slack: float = 0.0
     mode: str = 'planning'   # planning | fallback_shifted | fallback_brake | stopped
     safety: str = ''         # safety layer (safety.py): '' off | clear | replanned | kept | late
-    guard: str = ''          # command guard (safety.py): '' off | clear | brake | stopped
+    # command guard (safety.py): '' off | clear | kept | evade | brake | stopped
+    guard: str = ''
     left_out: list[str] = field(default_factory=list)   # agents too far to interact
     goal_blocked: str = ''   # why the robot cannot reach its goal ('' when it can)
     message: str = ''
