@@ -109,4 +109,5 @@
       # look_ahead: 3.5                 # s: the guard takes people walking on this long
       # command_hold: 0.3               # s: the guard takes a command to last this long
       # may_stop_within: 2.5            # m: people walking away this close may stop there
-      # may_turn_within: 1.5            # m: and this close may turn back (the guard)
+      # may_turn_within: 1.5            # m: and this close may turn back (the guard; not
+      #                                 #   those who just passed the robot head-on)
