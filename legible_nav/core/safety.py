@@ -131,10 +131,13 @@ def people_who_may_turn_back(problem: IBRProblem, params: PlannerParams,
     Not those walking against the robot's heading (within PASSED_HEAD_ON of it), who have
     just passed it head-on: turned round, they would walk its way behind it.
     """
+    if params.safety.may_turn_within <= 0.0:
+        return np.zeros(0, int)
+    now = people_now(problem, params.dt) if now is None else now
     away = people_walking_away(problem, params, params.safety.may_turn_within, now)
     if not len(away):
         return away
-    _, velocity = people_now(problem, params.dt) if now is None else now
+    _, velocity = now
     heading = problem.x0[2]
     along = velocity[away] @ np.array([math.cos(heading), math.sin(heading)])
     speed = np.linalg.norm(velocity[away], axis=1)
