@@ -2,6 +2,7 @@
 
 import re
 
+from legible_nav.core.deadline import ROBOT_MAX_PLANNING_MS
 from legible_nav.core.params import method_preset
 import pytest
 
@@ -116,7 +117,7 @@ def test_a_section_built_at_start_up_names_its_cross_field_errors_with_the_secti
 def test_the_node_defaults_are_a_robot_s_the_presets_stay_the_paper_s():
     for method in ('ours', 'oc', 'vibr', 'sfm', 'hj'):
         defaults = ros_params.node_core_defaults(method)
-        assert defaults.max_planning_ms == ros_params.ROBOT_MAX_PLANNING_MS == 80.0
+        assert defaults.max_planning_ms == ROBOT_MAX_PLANNING_MS == 80.0
         assert defaults.safety.enabled
     assert ros_params.node_core_defaults('oc').ego == method_preset('oc').ego
     assert OURS.max_planning_ms == 0.0 and not OURS.safety.enabled

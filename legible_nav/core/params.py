@@ -19,6 +19,8 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Any
 
+from legible_nav.core.deadline import ROBOT_MAX_PLANNING_MS
+
 
 # 'ours_safe': ours with the safety behaviour on, the planner node's default (robot_facing)
 METHODS = ('ours', 'oc', 'vibr', 'ours_safe')
@@ -373,6 +375,19 @@ def method_preset(name: str) -> PlannerParams:
         ego = AgentCost(markup=1.0, budget=None, slack_weight=1000.0, trust_weight=0.0)
         return PlannerParams(ibr_rounds=3, ego=ego, other=ego)
     raise ValueError(f'unknown method {name!r}; choose one of {METHODS}')
+
+
+def node_core_defaults(method: str) -> PlannerParams:
+    """
+    Return the core tunables a planner node with this method declares as its defaults.
+
+    The method's preset as a robot runs it: the safety behaviour on (``robot_facing``;
+    safety.enabled: false turns it off) and a planning deadline of ROBOT_MAX_PLANNING_MS
+    (max_planning_ms: 0.0 turns it off, as lockstep runs do). A method without a core
+    preset (sfm, hj) declares ours'.
+    """
+    preset = robot_facing(method_preset(method if method in METHODS else 'ours'))
+    return replace(preset, max_planning_ms=ROBOT_MAX_PLANNING_MS)
 
 
 def human_preset(name: str) -> PlannerParams:

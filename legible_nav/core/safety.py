@@ -99,7 +99,7 @@ def people_walking_away(problem: IBRProblem, params: PlannerParams, within: floa
     Return the indices of the people walking away from the robot closer than ``within`` (m).
 
     Over the modelled humans, then the peripheral agents; ``now`` is ``people_now``'s answer
-    when the caller has it (else it is computed). None if within is 0.
+    when the caller has it (else it is computed). None (an empty array) if within is 0.
     """
     if within <= 0.0 or not (len(problem.other_states) or len(problem.peripheral)):
         return np.zeros(0, int)

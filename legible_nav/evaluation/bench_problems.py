@@ -15,8 +15,8 @@ import math
 from typing import Callable, Iterator, Sequence
 
 from legible_nav.core.datatypes import Observation, PlanResult
-from legible_nav.core.deadline import ROBOT_MAX_PLANNING_MS
-from legible_nav.core.params import method_preset, PlannerParams, robot_facing, with_overrides
+from legible_nav.core.params import (method_preset, node_core_defaults, PlannerParams,
+                                     robot_facing, with_overrides)
 from legible_nav.core.planner import Planner
 from legible_nav.sim.data_files import config_path
 from legible_nav.sim.scenarios import AgentSpec, head_on, load_scenario_file, Scenario
@@ -200,12 +200,12 @@ def crowd_cases(quick: bool, seed: int
     Yield (humans, peripheral, horizon, params, scenario) of every crowd case.
 
     ``ours`` (the paper's settings, no deadline) for every count of modelled and peripheral
-    people, then the node's cases with the planner node's core defaults (``robot_facing``,
-    the ROBOT_MAX_PLANNING_MS deadline).
+    people, then the node's cases with the planner node's core defaults
+    (``node_core_defaults``: ``robot_facing`` and its deadline).
     """
     steps = QUICK_SCALING_STEPS if quick else SCALING_STEPS
     paper = method_preset('ours')
-    node = dataclasses.replace(robot_facing(paper), max_planning_ms=ROBOT_MAX_PLANNING_MS)
+    node = node_core_defaults('ours')
     counts = [(n_h, n_p) for n_h in (QUICK_CROWD_HUMANS if quick else CROWD_HUMANS)
               for n_p in CROWD_PERIPHERAL]
     cases = [(paper, n_h, n_p) for n_h, n_p in counts + ([] if quick else list(CROWD_MIXED))]

@@ -31,9 +31,8 @@ from dataclasses import dataclass, field
 import re
 from typing import Any
 
-from legible_nav.core.deadline import ROBOT_MAX_PLANNING_MS
-from legible_nav.core.params import (check_fields, field_spec, method_preset, METHODS,
-                                     none_for_negative, PlannerParams, robot_facing, spec)
+from legible_nav.core.params import (check_fields, field_spec, node_core_defaults,
+                                     none_for_negative, PlannerParams, spec)
 from legible_nav.core.route import ROUTE_LOOKAHEAD
 from legible_nav.nodes.node_tools import declare
 from legible_nav.sim.policies import ROBOT_METHODS
@@ -240,19 +239,6 @@ def declare_fields(node: Node, params: Any, prefix: str = '', *,
                         read_only=read_only or f.metadata.get(CHANGE) == READ_ONLY)
         values[f.name] = _field_value(f, value)
     return build(type(params), values, prefix)
-
-
-def node_core_defaults(method: str) -> PlannerParams:
-    """
-    Return the core tunables a planner node with this method declares as its defaults.
-
-    The method's preset as a robot runs it: the safety behaviour on (``robot_facing``;
-    safety.enabled: false turns it off) and a planning deadline of ROBOT_MAX_PLANNING_MS
-    (max_planning_ms: 0.0 turns it off, as lockstep runs do). A method without a core
-    preset (sfm, hj) declares ours'.
-    """
-    preset = robot_facing(method_preset(method if method in METHODS else 'ours'))
-    return dataclasses.replace(preset, max_planning_ms=ROBOT_MAX_PLANNING_MS)
 
 
 def declare_planner_parameters(node: Node) -> tuple[str, PlannerParams, PlannerNodeParams]:
