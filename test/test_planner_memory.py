@@ -181,4 +181,7 @@ def test_among_twenty_people_pacing_across_the_path_memory_stops_growing_and_no_
     closest = [float(m) for m in CLOSEST_SINCE_START.findall(crowd.output())]
     assert closest, crowd.output()
     print(f'closest approach {closest[-1]:.3f} m over {len(closest) * 5} s')
-    assert closest[-1] >= CROWD_CLOSEST_M, (crowd.output(), planner.output())
+    if closest[-1] < CROWD_CLOSEST_M:
+        # in full: the assertion's message is cut short, and the close pass is in the middle
+        print(f'--- the crowd:\n{crowd.output()}\n--- the planner:\n{planner.output()}')
+    assert closest[-1] >= CROWD_CLOSEST_M

@@ -132,7 +132,9 @@ class PacingCrowd(Node):
                 towards = self.vy[i] * (self.robot[1] - self.y[i]) / max(d, 1e-9)
                 self.at_closest = {'robot_speed': v, 'person_speed_towards_robot':
                                    float(towards), 'person': f'p{i}',
-                                   'robot_xy': [float(c) for c in self.robot[:2]]}
+                                   'robot_xy': [float(c) for c in self.robot[:2]],
+                                   'time_s': self.ticks / self.rate_hz,
+                                   'command_age_s': (now.nanoseconds - self.command_ns) / 1e9}
             self.closest = min(self.closest, d)
             self.closest_in_period = min(self.closest_in_period, d)
         if np.hypot(*(self.robot[:2] - self.goals[self.goal_index][:2])) < self.goal_switch:
@@ -153,8 +155,13 @@ class PacingCrowd(Node):
                 'at_closest': self.at_closest}
 
     def _report(self) -> None:
+        at = self.at_closest
+        where = (f" ({at['person']} at {at['person_speed_towards_robot']:+.2f} m/s towards the "
+                 f"robot at {at['robot_speed']:.2f} m/s, ({at['robot_xy'][0]:.2f}, "
+                 f"{at['robot_xy'][1]:.2f}), {at['time_s']:.1f} s in, its command "
+                 f"{at['command_age_s']:.2f} s old)" if at else '')
         print(f'closest approach {self.closest_in_period:.3f} m in the last '
-              f'{self.report_s:g} s, {self.closest:.3f} m since the start', flush=True)
+              f'{self.report_s:g} s, {self.closest:.3f} m since the start{where}', flush=True)
         self.closest_in_period = math.inf
 
     def destroy_node(self) -> None:
