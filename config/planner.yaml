@@ -23,6 +23,8 @@
     # peripheral: []            # ids predicted at constant velocity (<id>/pose, <id>/twist)
     # People appearing at run time: <people_namespace>/<id>/pose (PoseStamped), <id>/twist
     # (TwistStamped) and <id>/goal_pose, found in the ROS graph once a second; '' = none.
+    # In real time the robot starts moving only once this discovery has settled (1-5 s
+    # after odometry arrives), so it does not drive blind into people not yet subscribed.
     people_namespace: people
     max_modelled_humans: 4      # people modelled in IBR: those nearest the robot's plan
     max_peripheral_humans: 20   # more people predicted at constant velocity; the rest: none

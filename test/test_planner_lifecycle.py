@@ -72,16 +72,19 @@ def test_the_managed_planner_publishes_only_while_active_and_stops_with_a_zero_c
                       f'moving commands once active:\n{planner.output()}')
     ros_node.wait_for(lambda: world.plans and world.diagnostics, 5, 'local_plan, diagnostics')
 
+    # from before the request: the zero command goes out inside the transition, and on a
+    # loaded machine it can arrive well before the transition's answer
+    t_off = time.monotonic()
     assert lifecycle.transition(Transition.TRANSITION_DEACTIVATE)
     assert lifecycle.state() == 'inactive'
-    t_off = time.monotonic()
     ros_node.wait_for(lambda: world.commands[-1][1:] == (0.0, 0.0), 5, 'a zero command')
     n_commands = len(world.commands)
     time.sleep(1.5)
     assert len(world.commands) == n_commands, 'commands after deactivate'
     # exactly one zero command after the last moving one, then silence
-    after = [c for c in world.commands if c[0] >= t_off - 0.05]
-    assert [c[1:] for c in after if c[1:] == (0.0, 0.0)] == [(0.0, 0.0)], after
+    after = [c[1:] for c in world.commands_since(t_off)]
+    moving = [k for k, c in enumerate(after) if c != (0.0, 0.0)]
+    assert after[moving[-1] + 1 if moving else 0:] == [(0.0, 0.0)], after
 
     assert lifecycle.transition(Transition.TRANSITION_CLEANUP)
     assert lifecycle.state() == 'unconfigured'

@@ -561,6 +561,33 @@ def _rss_kb(pid: int) -> int:
     return int(re.search(r'^VmRSS:\s+(\d+) kB', status, re.M).group(1))
 
 
+def test_in_real_time_the_robot_first_moves_once_people_discovery_has_settled_with_them(
+        start_node, ros_node):
+    # about 5 s: a person already publishing under people/ when the goal comes; the robot's
+    # first moving command comes after the planner logged that discovery settled, with them
+    from geometry_msgs.msg import PoseStamped
+    from legible_nav.nodes import conversions as conv
+
+    node = ros_node.node
+    person = node.create_publisher(PoseStamped, 'people/early/pose', 10)
+    node.create_timer(0.1, lambda: person.publish(conv.state_to_pose(
+        [4.0, 2.5, math.pi, 0.0], node.get_clock().now().to_msg(), 'odom')))
+    planner = start_node('planner')
+    world = FakeWorld(ros_node)
+    world.wait_for_planner(planner)
+    world.send_goal()
+    ros_node.wait_for(lambda: any(v > 0 for _, v, _ in world.commands), 20,
+                      f'a moving command:\n{planner.output()}')
+    first_move = next(t for t, v, _ in world.commands if v > 0) + time.time() - time.monotonic()
+    settled_line = re.compile(r'\[INFO\] \[([0-9.]+)\] \[planner\]: people discovery settled: '
+                              r'(\d+) people')
+    ros_node.wait_for(lambda: settled_line.search(planner.output()), 5,
+                      f'discovery settled:\n{planner.output()}')
+    settled = settled_line.search(planner.output())
+    assert float(settled[1]) < first_move, planner.output()
+    assert int(settled[2]) == 1, planner.output()
+
+
 def test_people_coming_and_going_are_tracked_modelled_up_to_the_cap_and_dropped_leaving_nothing(
         start_node, ros_node):
     # 30 people in three waves of 10, one node start: about 16 s, each wave waits for the

@@ -13,8 +13,9 @@ from legible_nav.core.params import method_preset, robot_facing
 from legible_nav.core.planner import Planner
 from legible_nav.core.prediction import INFERRED_GOAL_DISTANCE
 from legible_nav.core.selection import PeopleSelection
-from legible_nav.nodes.tracks import (GraphPeople, LatestInputs, overlaps, people_in_graph,
-                                      PERSON_TOPICS, PlanarVelocity, Scene, TrackAgeing)
+from legible_nav.nodes.tracks import (DiscoverySettling, GraphPeople, LatestInputs, overlaps,
+                                      people_in_graph, PERSON_TOPICS, PlanarVelocity, Scene,
+                                      SETTLE_CHECKS_MAX, TrackAgeing)
 import numpy as np
 import pytest
 
@@ -399,3 +400,17 @@ def test_people_in_the_graph_are_pose_topics_of_their_type_and_the_rest_is_said(
         '/people/c/twist has a publisher of geometry_msgs/msg/Twist, not '
         'geometry_msgs/msg/TwistStamped']
     assert people_in_graph('/people/', {}) == GraphPeople([], [])
+
+
+def test_people_discovery_settles_at_a_check_finding_no_one_new_after_another_or_at_the_cap():
+    # people found over two checks (DDS still discovering), then a quiet one: settled there
+    found = DiscoverySettling()
+    assert [found.update(n) for n in (12, 8, 0)] == [False, False, True] and found.settled
+    assert found.checks == 3 and not found.update(0) and found.checks == 3   # for good
+    # no one at all: the second check
+    empty = DiscoverySettling()
+    assert [empty.update(0), empty.update(0)] == [False, True]
+    # a tracker making ids all the time: held for at most SETTLE_CHECKS_MAX checks
+    churn = DiscoverySettling()
+    assert [churn.update(1) for _ in range(SETTLE_CHECKS_MAX)] == \
+        [False] * (SETTLE_CHECKS_MAX - 1) + [True]

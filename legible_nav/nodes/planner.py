@@ -73,8 +73,8 @@ from legible_nav.nodes.node_tools import (GOAL_QOS, NamesUndeclaredParameters,
                                           subscribe_goal, Throttle)
 from legible_nav.nodes.ros_params import (declare_planner_parameters, PlannerNodeParams,
                                           split_changes, updated)
-from legible_nav.nodes.tracks import (FORGOTTEN, LatestInputs, overlaps, people_in_graph,
-                                      Scene, TrackAgeing)
+from legible_nav.nodes.tracks import (DiscoverySettling, FORGOTTEN, LatestInputs, overlaps,
+                                      people_in_graph, Scene, TrackAgeing)
 from legible_nav.sim.policies import make_robot_policy
 from legible_nav.sim.scenarios import load_scenario_file
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -435,6 +435,7 @@ class PlannerCore(NamesUndeclaredParameters):
         self.modelled_cap = ModelledCap(settings.max_modelled_humans)
         # people found under people_namespace: id -> (subscriptions, predicted_path, since)
         self.people: dict[str, tuple[list, Any, int]] = {}
+        self.discovery = DiscoverySettling(settled=not settings.people_namespace)
         self._make_publisher = make_publisher
         self.static = ObstacleInputs()
         self.goal_progress = GoalProgress()
@@ -693,7 +694,11 @@ class PlannerCore(NamesUndeclaredParameters):
         now = self._now_ns()
         fixed = set(self.inputs.human_ids + self.inputs.peripheral_ids)
         alive = {f'{ns.rstrip("/")}/{person}' for person in graph.alive} - fixed
-        for name in sorted(alive - set(self.people)):
+        new = sorted(alive - set(self.people))
+        if self.inputs.robot_state is not None and self.discovery.update(len(new)):
+            self.get_logger().info(f'people discovery settled: {len(alive)} people under '
+                                   f'{prefix} after {self.discovery.checks} graph checks')
+        for name in new:
             self.inputs.add_track(name)
             pub = self._make_publisher(Path, f'{name}/predicted_path', 10)
             # a managed node's publisher made while it is active starts disabled
@@ -914,6 +919,10 @@ class PlannerCore(NamesUndeclaredParameters):
             # the end of a task, not a problem: the mode change logs it once, at INFO
             return self._hold(STOPPED, f'goal reached ({dist:.2f} m <= goal_tolerance '
                                        f'{settings.goal_tolerance:g} m)')
+        if not self.discovery.settled:
+            return self._hold(WAITING, f'people discovery under {settings.people_namespace} '
+                                       f'not settled yet ({self.discovery.checks} graph '
+                                       'checks since odometry)')
         self.plan_and_publish(inputs.odom_stamp)
 
     @quiet_after_shutdown

@@ -107,7 +107,9 @@ class PlannerNodeParams:
         'people', doc='people appearing at run time: every <namespace>/<id>/pose '
         '(PoseStamped) in the ROS graph is tracked with its <id>/twist (TwistStamped) and '
         '<id>/goal_pose, checked once a second, and its subscriptions are dropped once its '
-        "pose has no publisher and is older than human_drop_timeout; '' = none",
+        "pose has no publisher and is older than human_drop_timeout; '' = none. In real "
+        'time the robot is held until discovery has settled: a graph check after odometry '
+        'arrived finds no one new after another, or 5 such checks were made',
         change=RESTART)
     max_modelled_humans: int = _node_field(
         4, 0, 100, doc='at most this many people are modelled (IBR), those that interact '

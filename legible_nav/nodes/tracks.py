@@ -355,6 +355,37 @@ def people_in_graph(prefix: str, publisher_types: dict[str, list[str]]) -> Graph
     return GraphPeople(alive, problems)
 
 
+#: Graph checks after which people discovery counts as settled although each found someone
+#: new (a tracker making ids all the time): the longest the robot is held at the start.
+SETTLE_CHECKS_MAX = 5
+
+
+@dataclass
+class DiscoverySettling:
+    """
+    Whether people discovery has settled, so the robot does not start blind to people.
+
+    The people's topics show in the ROS graph only as DDS discovery reaches them, which on a
+    loaded machine takes more than the first graph check: a robot starting on its goal before
+    then drives into people it has not subscribed to yet. Only checks made once odometry is
+    in count (the robot's own base and the people tracker often start together). Settled,
+    for good, at the first such check after another that finds no one new, or after
+    SETTLE_CHECKS_MAX of them.
+    """
+
+    settled: bool = False
+    checks: int = 0
+
+    def update(self, new_people: int) -> bool:
+        """Count one graph check that found new_people; return True if it settled just now."""
+        if self.settled:
+            return False
+        self.checks += 1
+        self.settled = (self.checks >= 2 and new_people == 0) or \
+            self.checks >= SETTLE_CHECKS_MAX
+        return self.settled
+
+
 #: m: two tracks nearer than this are at one point (a person tracked twice?).
 SAME_POINT_M = 0.05
 
