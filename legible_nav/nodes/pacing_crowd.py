@@ -19,8 +19,9 @@ room. Run as ``python -m legible_nav.nodes.pacing_crowd --ros-args -p people:=20
   so whatever the robot does, someone walks into it. Each publishes
   ``<people_namespace>/p<i>/pose`` and ``.../twist`` (body frame).
 - **Closest approach.** Every tick the distance between the robot's centre and each
-  person's is measured; a line ``closest approach X m`` is printed every ``report_s``, and
-  ``report_file`` (if set) gets a JSON summary at the end.
+  person's is measured; a line ``closest approach X m`` is printed every ``report_s``,
+  saying who came closest since the start, where, when and how old the robot's command was
+  then, and ``report_file`` (if set) gets a JSON summary at the end.
 """
 
 from __future__ import annotations
