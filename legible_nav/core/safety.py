@@ -135,8 +135,6 @@ def people_who_may_turn_back(problem: IBRProblem, params: PlannerParams,
         return np.zeros(0, int)
     now = people_now(problem, params.dt) if now is None else now
     away = people_walking_away(problem, params, params.safety.may_turn_within, now)
-    if not len(away):
-        return away
     _, velocity = now
     heading = problem.x0[2]
     along = velocity[away] @ np.array([math.cos(heading), math.sin(heading)])
